@@ -1,0 +1,45 @@
+"""Parameters of the flow component (SI units)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+__all__ = ["FlowParams"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class FlowParams:
+    """Flow settings.
+
+    * ``well``: name of a boundary or region where p = ``well_pressure`` (input);
+    * ``drained``: names of boundaries or regions where p = 0;
+    * no-flow everywhere else.
+
+    Fixed-stress stabilisation L(x) = ``stabilisation_scale`` · α(x)² / K_dr(x), with
+    K_dr = ρ(x)·K(x) of kind ``bulk_modulus`` (``3d`` λ+2μ/3, the seed's K_b, for which the
+    scheme is exactly seed eq. (28); ``2d`` λ+μ; ``oedometric`` λ+2μ). ``stabilisation =
+    "global"`` uses one L from the intact rock everywhere, the variant that diverges inside a
+    damaged band (physics.md §4.3); it is kept for the stability studies.
+    """
+
+    well: str | None = None
+    drained: tuple[str, ...] = ()
+    stabilisation: Literal["cellwise", "global"] = "cellwise"
+    stabilisation_scale: float = 1.0
+    bulk_modulus: Literal["3d", "2d", "oedometric"] = "3d"
+    #: Aguilar et al. perturbation β(∇∂_t p, ∇q), β = factor · h²/(4(λ+2μ)); 0 = off
+    pressure_stabilisation: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.stabilisation not in ("cellwise", "global"):
+            raise ValueError(f"flow.stabilisation = {self.stabilisation!r}: allowed 'cellwise', 'global'")
+        if not (math.isfinite(self.stabilisation_scale) and self.stabilisation_scale >= 0):
+            raise ValueError(
+                f"flow.stabilisation_scale = {self.stabilisation_scale!r}: must be finite and >= 0"
+            )
+        if self.bulk_modulus not in ("3d", "2d", "oedometric"):
+            raise ValueError(f"flow.bulk_modulus = {self.bulk_modulus!r}: allowed '3d', '2d', 'oedometric'")
+        if not (math.isfinite(self.pressure_stabilisation) and self.pressure_stabilisation >= 0):
+            raise ValueError(f"flow.pressure_stabilisation = {self.pressure_stabilisation!r}: must be >= 0")

@@ -1,0 +1,304 @@
+r"""Transient Darcy flow with the mean-total-stress source, P1 triangles, backward Euler.
+
+Seed eq. (28), ``β* ∂p/∂t − div(k/μ_f ∇p) = −(α/K_b) ∂σ̄_t/∂t`` with β* = 1/M + α²/K_b,
+K_b = ρ(λ + 2μ/3). Discretely the fixed-stress iterate k → k+1 inside step n → n+1 solves
+
+.. math::
+
+    (M_S + M_L + \Delta t A)\,p^{k+1} = M_S p^n + M_L p^k - M_K (p^k - p^n)
+        - C_K(\bar\sigma^k - \bar\sigma^n) + \text{BC},
+
+* ``M_S``: consistent mass of 1/M; ``A``: Darcy stiffness of k/μ_f;
+* ``M_K``, ``M_L``: cell-mean mass matrices of α²/K_b and of the stabilisation L(x);
+* ``C_K``: (node × cell) matrix of α|T|/(3K_b) — it turns σ̄ into α ε_v, because
+  α ε_v = (α/K_b)(σ̄ − σ̄0 + α p̄), exactly for P1 mechanics.
+
+With L = α²/K_b the p^k terms cancel and this is seed eq. (28) as written; for any other L
+the previous iterate ``pressure_iterate`` is needed (a master that rolls the flow back
+cannot keep it inside the component). At convergence p^{k+1} = p^k and the L term vanishes,
+so every L gives the same discrete solution as the monolithic solve.
+
+``reference_mean_total_stress`` is σ̄^n. The component updates it itself at the end of
+every ``do_step`` (with the σ̄ input it used); a topology controller that changes the
+damage at frozen pressure re-solves the mechanics and sets it again, so that the opening of
+new damage is instantaneous at frozen pressure (seed §4).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from skfem import Basis, ElementTriP1
+
+from ..fem import CellwiseMatrix, Factorization
+from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
+from ..materials import PoroMaterial
+from ..mesh import Domain
+from . import forms
+from .params import FlowParams
+
+__all__ = ["FlowSolver", "FlowSystem"]
+
+I, O, P = Causality.INPUT, Causality.OUTPUT, Causality.PARAMETER
+N, C, G = Location.NODE, Location.CELL, Location.GLOBAL
+
+
+@dataclass(frozen=True)
+class FlowSystem:
+    """Flow operators at the current inputs (for the monolithic reference)."""
+
+    M_S: sp.csr_matrix
+    A: sp.csr_matrix
+    A_beta: sp.csr_matrix
+    dirichlet: NDArray[np.int64]
+    values: NDArray[np.float64]
+
+
+class FlowSolver(ComponentBase):
+    """Flow component behind the :class:`components.interface.Component` interface.
+
+    Examples
+    --------
+    >>> from components.mesh import rectangle
+    >>> from components.materials import PoroMaterial
+    >>> d = rectangle(1.0, 1.0, 0.25)
+    >>> mat = PoroMaterial.uniform(d.n_cells, E=1e9, nu=0.25, alpha=0.0, biot_modulus=1e9,
+    ...                            permeability=1e-12, viscosity=1e-3)
+    >>> f = FlowSolver(d, mat, FlowParams(well="left", drained=("right",)))
+    >>> f.set("well_pressure", 1e6); f.setup(0.0)
+    >>> for i in range(50): f.do_step(i * 10.0, 10.0)
+    >>> p = f.get("pressure"); bool(abs(p.max() - 1e6) < 1 and p.min() > -1e-6)
+    True
+    """
+
+    name = "flow"
+    _matrix_inputs = frozenset({"permeability", "biot_alpha", "stiffness_factor"})
+
+    def __init__(self, domain: Domain, material: PoroMaterial, params: FlowParams) -> None:
+        if material.n_cells != domain.n_cells:
+            raise ValueError(f"material has {material.n_cells} cells, mesh has {domain.n_cells}")
+        self.domain, self.material, self.params = domain, material, params
+        super().__init__(domain.n_nodes, domain.n_cells)
+        mesh = domain.mesh
+        self.basis = Basis(mesh, ElementTriP1(), intorder=2)
+        self._areas = domain.areas
+        self._op_A = CellwiseMatrix.from_form(forms.darcy, self.basis)
+        self._op_M = CellwiseMatrix.from_form(forms.mass, self.basis)
+        self._op_avg = CellwiseMatrix.cell_mean_mass(mesh)
+        nt = domain.n_cells
+        self._Csum = sp.csr_matrix(
+            (np.tile(self._areas / 3.0, 3), (mesh.t.reshape(-1), np.tile(np.arange(nt), 3))),
+            shape=(domain.n_nodes, nt),
+        )
+        self._Pbar = sp.csr_matrix(
+            (np.full(3 * nt, 1 / 3), (np.repeat(np.arange(nt), 3), mesh.t.T.reshape(-1))),
+            shape=(nt, domain.n_nodes),
+        )
+        b0 = Basis(mesh, ElementTriP1(), intorder=0)
+        rows = np.tile(np.arange(nt), 3)
+        cols = mesh.t.reshape(-1)
+        self._Gx = sp.csr_matrix((np.concatenate([b0.basis[i][0].grad[0][:, 0] for i in range(3)]),
+                                  (rows, cols)), shape=(nt, domain.n_nodes))
+        self._Gy = sp.csr_matrix((np.concatenate([b0.basis[i][0].grad[1][:, 0] for i in range(3)]),
+                                  (rows, cols)), shape=(nt, domain.n_nodes))
+        self._h2 = domain.h_cells() ** 2
+        self._well_nodes = domain.nodes(params.well) if params.well else np.zeros(0, dtype=np.int64)
+        dr = [domain.nodes(n) for n in params.drained]
+        drained = np.unique(np.concatenate(dr)) if dr else np.zeros(0, dtype=np.int64)
+        self._drained_nodes = np.setdiff1d(drained, self._well_nodes)
+        self._D = np.concatenate([self._well_nodes, self._drained_nodes]).astype(np.int64)
+        self._free = np.setdiff1d(np.arange(domain.n_nodes), self._D)
+        self._p = np.zeros(domain.n_nodes)
+        self._sigma_ref = np.zeros(nt)
+        self._factor: Factorization | None = None
+        self._factor_dt: float | None = None
+        self.n_factorizations = 0
+        self._last_residual = np.zeros(domain.n_nodes)
+        self._last_dt = 1.0
+        self._inputs.update(
+            mean_total_stress=np.zeros(nt),
+            pressure_iterate=np.zeros(domain.n_nodes),
+            permeability=material.permeability.copy(),
+            biot_alpha=material.alpha.copy(),
+            stiffness_factor=np.ones(nt),
+            well_pressure=np.asarray(0.0),
+            initial_pressure=np.zeros(domain.n_nodes),
+            reference_mean_total_stress=np.zeros(nt),
+            stabilisation_scale=np.asarray(params.stabilisation_scale),
+        )
+
+    def _declare(self) -> list[Variable]:
+        return [
+            Variable(name="mean_total_stress", causality=I, location=C, unit="Pa",
+                     description="σ̄_t from the mechanics (iterate k)"),
+            Variable(name="pressure_iterate", causality=I, location=N, unit="Pa",
+                     description="pressure that produced mean_total_stress (iterate k)"),
+            Variable(name="permeability", causality=I, location=C, unit="m^2",
+                     description="intrinsic permeability k", lower=0.0, strict_lower=True),
+            Variable(name="biot_alpha", causality=I, location=C, unit="1",
+                     description="Biot–Willis coefficient α", lower=0.0),
+            Variable(name="stiffness_factor", causality=I, location=C, unit="1",
+                     description="damage factor ρ (K_b = ρK)", lower=0.0, strict_lower=True),
+            Variable(name="well_pressure", causality=I, location=G, unit="Pa",
+                     description="prescribed well pressure p̄(t) at the end of the step"),
+            Variable(name="initial_pressure", causality=P, location=N, unit="Pa",
+                     description="pressure at setup"),
+            Variable(name="reference_mean_total_stress", causality=P, location=C, unit="Pa",
+                     description="σ̄_t at the start of the step (σ̄^n)"),
+            Variable(name="stabilisation_scale", causality=P, location=G, unit="1",
+                     description="scale of the fixed-stress L(x) (0: fixed-strain)", lower=0.0),
+            Variable(name="pressure", causality=O, location=N, unit="Pa",
+                     description="pore pressure"),
+            Variable(name="darcy_velocity", causality=O, location=C, unit="m/s", ncomp=2,
+                     description="−(k/μ_f)∇p, cell value"),
+            Variable(name="well_inflow", causality=O, location=G, unit="m^2/s",
+                     description="fluid volume rate per unit thickness entering at the well"),
+            Variable(name="drained_outflow", causality=O, location=G, unit="m^2/s",
+                     description="fluid volume rate per unit thickness leaving at drained boundaries"),
+        ]
+
+    # -- coefficients -----------------------------------------------------------------
+    def _kb(self) -> NDArray[np.float64]:
+        return self._inputs["stiffness_factor"] * self.material.K_b
+
+    def _stab(self) -> NDArray[np.float64]:
+        s = float(self._inputs["stabilisation_scale"])
+        alpha, rho = self._inputs["biot_alpha"], self._inputs["stiffness_factor"]
+        kdr = self.material.bulk_modulus(self.params.bulk_modulus)
+        if self.params.stabilisation == "global":
+            return np.full(self.n_cells, s * np.mean(self.material.alpha**2 / kdr))
+        return s * alpha**2 / (rho * kdr)
+
+    def _beta(self) -> NDArray[np.float64]:
+        f = self.params.pressure_stabilisation
+        if f == 0.0:
+            return np.zeros(self.n_cells)
+        kv = self._inputs["stiffness_factor"] * (self.material.lam + 2 * self.material.mu)
+        return f * self._h2 / (4.0 * kv)
+
+    def set(self, name: str, values) -> None:
+        super().set(name, values)
+        if name == "stabilisation_scale":
+            self._dirty = True
+        if name == "reference_mean_total_stress":
+            self._sigma_ref = self._inputs[name].copy()
+
+    def system(self) -> FlowSystem:
+        """Storage, Darcy and Aguilar operators with Dirichlet data at the current inputs."""
+        inv_m = 1.0 / self.material.biot_modulus
+        return FlowSystem(
+            M_S=self._op_M.matrix(inv_m),
+            A=self._op_A.matrix(self._inputs["permeability"] / self.material.viscosity),
+            A_beta=self._op_A.matrix(self._beta()),
+            dirichlet=self._D,
+            values=self._dirichlet_values(),
+        )
+
+    def _dirichlet_values(self) -> NDArray[np.float64]:
+        return np.concatenate([np.full(self._well_nodes.size, float(self._inputs["well_pressure"])),
+                               np.zeros(self._drained_nodes.size)])
+
+    # -- solve ------------------------------------------------------------------------
+    def _ensure_factor(self, dt: float) -> None:
+        if self._factor is not None and not self._dirty and self._factor_dt == dt:
+            return
+        sysm = self.system()
+        alpha, kb = self._inputs["biot_alpha"], self._kb()
+        self._M_S, self._A, self._A_b = sysm.M_S, sysm.A, sysm.A_beta
+        self._M_K = self._op_avg.matrix(alpha**2 / kb)
+        self._M_L = self._op_avg.matrix(self._stab())
+        self._C_K = self._Csum @ sp.diags(alpha / kb)
+        S = (self._M_S + self._M_L + dt * self._A + self._A_b).tocsr()
+        self._S = S
+        self._S_ff = S[self._free][:, self._free].tocsc()
+        self._S_fd = S[self._free][:, self._D].tocsr()
+        self._factor = Factorization(self._S_ff, spd=True)
+        self._factor_dt = dt
+        self.n_factorizations += 1
+        self._dirty = False
+
+    def do_step(self, t: float, dt: float) -> None:
+        self._check_step(t, dt)
+        self._ensure_factor(dt)
+        pn, pk = self._p, self._inputs["pressure_iterate"]
+        sig = self._inputs["mean_total_stress"]
+        rhs = (self._M_S @ pn + self._M_L @ pk - self._M_K @ (pk - pn)
+               - self._C_K @ (sig - self._sigma_ref) + self._A_b @ pn)
+        p = np.empty_like(pn)
+        pD = self._dirichlet_values()
+        p[self._D] = pD
+        p[self._free] = self._factor.solve(rhs[self._free] - self._S_fd @ pD)
+        if not np.all(np.isfinite(p)):
+            raise FloatingPointError("flow: non-finite pressure (singular system?)")
+        self._last_residual = self._S @ p - rhs
+        self._last_dt = dt
+        self._p = p
+        self._sigma_ref = sig.copy()
+        self._inputs["reference_mean_total_stress"] = sig.copy()
+        self._time = t + dt
+
+    def setup(self, start_time: float = 0.0) -> None:
+        super().setup(start_time)
+        self._p = self._inputs["initial_pressure"].copy()
+        self._sigma_ref = self._inputs["reference_mean_total_stress"].copy()
+
+    def load_solution(self, t: float, p: NDArray[np.float64], sigma: NDArray[np.float64],
+                      residual: NDArray[np.float64] | None = None, dt: float = 1.0) -> None:
+        """Accept a pressure and σ̄ computed elsewhere (monolithic reference) at time ``t``."""
+        self._p = np.asarray(p, dtype=float).copy()
+        self._sigma_ref = np.asarray(sigma, dtype=float).copy()
+        self._inputs["reference_mean_total_stress"] = self._sigma_ref.copy()
+        if residual is not None:
+            self._last_residual, self._last_dt = np.asarray(residual, float).copy(), dt
+        self._time = float(t)
+
+    # -- outputs ------------------------------------------------------------------------
+    def _output(self, name: str) -> NDArray[np.float64]:
+        if name == "pressure":
+            return self._p
+        if name == "darcy_velocity":
+            kmu = self._inputs["permeability"] / self.material.viscosity
+            return -np.stack([kmu * (self._Gx @ self._p), kmu * (self._Gy @ self._p)], axis=1)
+        if name == "well_inflow":
+            return np.asarray(self._last_residual[self._well_nodes].sum() / self._last_dt)
+        if name == "drained_outflow":
+            return np.asarray(-self._last_residual[self._drained_nodes].sum() / self._last_dt)
+        raise InputError(f"flow: no output '{name}'")  # pragma: no cover
+
+    @property
+    def cell_mean_operator(self) -> sp.csr_matrix:
+        return self._Pbar
+
+    @property
+    def nodal_volume_operator(self) -> sp.csr_matrix:
+        """(node × cell) matrix of |T|/3: ∫ c ψ_i for a cell-constant c."""
+        return self._Csum
+
+    # -- state -----------------------------------------------------------------------------
+    def get_state(self) -> ComponentState:
+        return ComponentState(
+            component=self.name,
+            time=self._time,
+            fields={"p": self._p.copy(), "sigma_ref": self._sigma_ref.copy(),
+                    "residual": self._last_residual.copy(),
+                    **{f"in:{k}": np.array(v, copy=True) for k, v in self._inputs.items()}},
+            extra={"last_dt": self._last_dt},
+        ).copy()
+
+    def set_state(self, state: ComponentState) -> None:
+        if state.component != self.name:
+            raise InputError(f"flow.set_state: state belongs to '{state.component}'")
+        st = state.copy()
+        if st.fields["p"].shape != self._p.shape:
+            raise InputError("flow.set_state: state is for another mesh")
+        for k, v in st.fields.items():
+            if k.startswith("in:"):
+                self.set(k[3:], v)
+        self._p = st.fields["p"]
+        self._sigma_ref = st.fields["sigma_ref"]
+        self._last_residual = st.fields["residual"]
+        self._last_dt = float(st.extra["last_dt"])
+        self._time = st.time

@@ -1,0 +1,250 @@
+"""The one component interface shared by mechanics, flow, FMU adapters and the coupler.
+
+A component is a steppable solver with declared variables, in the spirit of FMI 2
+co-simulation but numpy in, numpy out:
+
+* every variable has a name, a causality (parameter, input or output), a location
+  (``node``: one value per mesh vertex, ``cell``: one per triangle, ``global``: one value)
+  a unit and a number of components per location (2 for nodal displacement);
+* ``setup(start_time)`` prepares the component and fixes its time;
+* ``set(name, values)`` and ``get(name)`` move data in and out; ``get`` returns a copy;
+* ``do_step(t, dt)`` advances from ``t`` (which must equal the component's time) to ``t + dt``;
+* ``get_state()`` returns a deep copy of everything that evolves, ``set_state(state)``
+  restores it, so that a master can roll back a step (FMI ``get/setFMUstate``).
+
+Nothing here imports an FMI library: the FMU facades in :mod:`fmu` and the fmpy adapter in
+:mod:`coupler` wrap this interface, never the other way round.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "Causality",
+    "Component",
+    "ComponentBase",
+    "ComponentState",
+    "InputError",
+    "Location",
+    "Variable",
+]
+
+
+class Causality(str, Enum):
+    """FMI causality of a variable."""
+
+    PARAMETER = "parameter"
+    INPUT = "input"
+    OUTPUT = "output"
+
+
+class Location(str, Enum):
+    """Where a field lives on the mesh."""
+
+    NODE = "node"
+    CELL = "cell"
+    GLOBAL = "global"
+
+
+class InputError(ValueError):
+    """A value handed to a component is malformed (shape, finiteness, range)."""
+
+
+@dataclass(frozen=True, kw_only=True)
+class Variable:
+    """Declaration of one exchanged variable.
+
+    Examples
+    --------
+    >>> v = Variable(name="pressure", causality=Causality.OUTPUT, location=Location.NODE,
+    ...              unit="Pa", description="pore pressure")
+    >>> v.location.value
+    'node'
+    """
+
+    #: identifier, unique within a component
+    name: str
+    causality: Causality
+    location: Location
+    #: SI unit string, e.g. ``"Pa"`` or ``"m^2"``
+    unit: str
+    description: str = ""
+    #: values per location entry (2 for a 2D vector field)
+    ncomp: int = 1
+    #: inclusive lower bound checked on ``set`` (None: unbounded)
+    lower: float | None = None
+    #: True if the lower bound is strict
+    strict_lower: bool = False
+
+
+@dataclass(frozen=True)
+class ComponentState:
+    """A deep-copied snapshot of everything that evolves in a component.
+
+    ``fields`` holds numpy arrays (copied on construction and on :meth:`copy`), ``extra``
+    any other picklable data. Mutating a live component after ``get_state`` never changes
+    a snapshot, and restoring a snapshot never aliases it.
+    """
+
+    component: str
+    time: float
+    fields: Mapping[str, NDArray[Any]] = field(default_factory=dict)
+    extra: Mapping[str, Any] = field(default_factory=dict)
+
+    def copy(self) -> ComponentState:
+        """Return an independent deep copy."""
+        return ComponentState(
+            component=self.component,
+            time=float(self.time),
+            fields={k: np.array(v, copy=True) for k, v in self.fields.items()},
+            extra=copy.deepcopy(dict(self.extra)),
+        )
+
+
+@runtime_checkable
+class Component(Protocol):
+    """What the coupler needs from a steppable component."""
+
+    name: str
+
+    @property
+    def variables(self) -> Mapping[str, Variable]: ...
+
+    @property
+    def time(self) -> float: ...
+
+    @property
+    def n_nodes(self) -> int: ...
+
+    @property
+    def n_cells(self) -> int: ...
+
+    def setup(self, start_time: float = 0.0) -> None: ...
+
+    def set(self, name: str, values: Any) -> None: ...
+
+    def get(self, name: str) -> NDArray[np.float64]: ...
+
+    def do_step(self, t: float, dt: float) -> None: ...
+
+    def get_state(self) -> ComponentState: ...
+
+    def set_state(self, state: ComponentState) -> None: ...
+
+
+class ComponentBase:
+    """Variable bookkeeping shared by the in-process components (composition helper).
+
+    Subclasses declare ``_declare()`` returning their variables, keep inputs in
+    ``self._inputs`` (validated and copied by :meth:`set`) and implement ``_output(name)``
+    and ``_step(dt)``. Inputs that change a system matrix are listed in
+    ``_matrix_inputs``; setting one of them to a *different* value marks the matrices dirty,
+    so the factorisation is reused as long as nothing changes.
+    """
+
+    name: str = "component"
+    _matrix_inputs: frozenset[str] = frozenset()
+
+    def __init__(self, n_nodes: int, n_cells: int) -> None:
+        self._n_nodes = int(n_nodes)
+        self._n_cells = int(n_cells)
+        self._vars = {v.name: v for v in self._declare()}
+        self._inputs: dict[str, NDArray[np.float64]] = {}
+        self._time = 0.0
+        self._is_setup = False
+        self._dirty = True
+
+    # -- declarations ---------------------------------------------------------------
+    def _declare(self) -> list[Variable]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    @property
+    def variables(self) -> Mapping[str, Variable]:
+        return dict(self._vars)
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    @property
+    def n_nodes(self) -> int:
+        return self._n_nodes
+
+    @property
+    def n_cells(self) -> int:
+        return self._n_cells
+
+    def _shape(self, var: Variable) -> tuple[int, ...]:
+        n = {Location.NODE: self._n_nodes, Location.CELL: self._n_cells, Location.GLOBAL: 1}[
+            var.location
+        ]
+        if var.location is Location.GLOBAL:
+            return () if var.ncomp == 1 else (var.ncomp,)
+        return (n,) if var.ncomp == 1 else (n, var.ncomp)
+
+    # -- data exchange --------------------------------------------------------------
+    def set(self, name: str, values: Any) -> None:
+        """Set an input or parameter; scalars broadcast over the location."""
+        var = self._vars.get(name)
+        if var is None or var.causality is Causality.OUTPUT:
+            allowed = sorted(k for k, v in self._vars.items() if v.causality != Causality.OUTPUT)
+            raise InputError(f"{self.name}: '{name}' is not an input; inputs are {allowed}")
+        shape = self._shape(var)
+        arr = np.asarray(values, dtype=float)
+        if arr.shape != shape:
+            if arr.size == 1:
+                arr = np.full(shape, float(arr.reshape(-1)[0]))
+            else:
+                raise InputError(
+                    f"{self.name}.{name}: expected shape {shape} ({var.location.value}), "
+                    f"got {arr.shape}"
+                )
+        if not np.all(np.isfinite(arr)):
+            bad = int(np.flatnonzero(~np.isfinite(arr.reshape(-1)))[0])
+            raise InputError(f"{self.name}.{name}: non-finite value at index {bad}")
+        if var.lower is not None:
+            viol = arr <= var.lower if var.strict_lower else arr < var.lower
+            if np.any(viol):
+                i = int(np.flatnonzero(viol.reshape(-1))[0])
+                op = ">" if var.strict_lower else ">="
+                raise InputError(
+                    f"{self.name}.{name}: value {arr.reshape(-1)[i]!r} at index {i} "
+                    f"violates {name} {op} {var.lower}"
+                )
+        old = self._inputs.get(name)
+        if name in self._matrix_inputs and (old is None or not np.array_equal(old, arr)):
+            self._dirty = True
+        self._inputs[name] = np.array(arr, copy=True)
+
+    def get(self, name: str) -> NDArray[np.float64]:
+        """Return a copy of a variable's current value."""
+        var = self._vars.get(name)
+        if var is None:
+            raise InputError(f"{self.name}: unknown variable '{name}'; known {sorted(self._vars)}")
+        if var.causality is Causality.OUTPUT:
+            return np.array(self._output(name), dtype=float, copy=True)
+        return np.array(self._inputs[name], copy=True)
+
+    def _output(self, name: str) -> NDArray[np.float64]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    # -- stepping -------------------------------------------------------------------
+    def setup(self, start_time: float = 0.0) -> None:
+        self._time = float(start_time)
+        self._is_setup = True
+
+    def _check_step(self, t: float, dt: float) -> None:
+        if not self._is_setup:
+            raise RuntimeError(f"{self.name}: call setup() before do_step()")
+        if not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"{self.name}: dt must be finite and > 0, got {dt!r}")
+        if abs(t - self._time) > 1e-9 * max(1.0, abs(self._time), abs(dt)):
+            raise InputError(f"{self.name}: do_step(t={t!r}) but component is at t={self._time!r}")

@@ -1,0 +1,349 @@
+r"""Quasi-static plane-strain poroelastic mechanics (P1 or P2 vector triangles).
+
+Weak form (seed eq. 27), with damage factor ρ(x), Biot α(x) and in-situ stress σ0:
+
+.. math::
+
+    \int_\Omega \rho\,\mathbb C\nabla^s u : \nabla^s\eta
+      = \int_\Omega \alpha p\,\operatorname{div}\eta - \int_\Omega \zeta\sigma_0:\nabla^s\eta
+        + \int_{\Gamma_N} t\cdot\eta .
+
+Outputs per cell are cell means. The **mean total stress** in plane strain includes σ_zz:
+with ε_zz = 0, σ_zz = ρλ ε_v + ζσ0_zz − αp, so
+
+.. math::
+
+    \bar\sigma_t = \tfrac13(\sigma_{xx}+\sigma_{yy}+\sigma_{zz})
+      = \zeta\bar\sigma_0 + \rho K_b\,\varepsilon_v - \alpha \bar p,
+    \qquad K_b = \lambda + \tfrac23\mu ,
+
+exactly seed eq. (19); p̄ is the cell mean of the nodal pressure.
+
+An optional *undrained-split* term ``∫ L_m (div u − ε_v^k) div η`` (input
+``undrained_stabilisation`` = α²M per cell) lets the coupler run the undrained split.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
+
+from ..fem import CellwiseMatrix, Factorization, cellwise_vector_operator
+from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
+from ..materials import PoroMaterial
+from ..mesh import Domain
+from . import forms
+from .params import Fixed, MechanicsParams, RigidPlate, Roller, Traction
+
+__all__ = ["MechanicsSolver", "MechanicsSystem"]
+
+I, O, P = Causality.INPUT, Causality.OUTPUT, Causality.PARAMETER
+N, C, G = Location.NODE, Location.CELL, Location.GLOBAL
+
+
+@dataclass(frozen=True)
+class MechanicsSystem:
+    """The assembled linear system, for the monolithic reference solve.
+
+    Full displacement ``u = T ũ + u_D``; the reduced equations are
+    ``Tᵀ K T ũ − Tᵀ B p = Tᵀ (f − K u_D)``.
+    """
+
+    K: sp.csr_matrix
+    B: sp.csr_matrix
+    T: sp.csr_matrix
+    f: NDArray[np.float64]
+    u_D: NDArray[np.float64]
+
+
+def _axis_normal(domain: Domain, name: str) -> tuple[int, float]:
+    """Axis (0 for x, 1 for y) and outward sign of an axis-aligned named boundary."""
+    m = domain.mesh
+    f = domain._boundary(name)
+    if f.size == 0:
+        raise ValueError(f"boundary '{name}' has no facets")
+    e = m.p[:, m.facets[1, f]] - m.p[:, m.facets[0, f]]
+    tang = e / np.linalg.norm(e, axis=0)
+    if np.all(np.abs(tang[1]) < 1e-8):
+        axis = 1
+    elif np.all(np.abs(tang[0]) < 1e-8):
+        axis = 0
+    else:
+        raise ValueError(f"boundary '{name}' is not axis-aligned: roller/plate need an axis normal")
+    mid = m.p[axis, m.facets[:, f]].mean()
+    centre = m.p[axis].mean()
+    return axis, (1.0 if mid > centre else -1.0)
+
+
+class MechanicsSolver(ComponentBase):
+    """Mechanics component behind the :class:`components.interface.Component` interface.
+
+    Examples
+    --------
+    >>> from components.mesh import rectangle
+    >>> from components.materials import PoroMaterial
+    >>> from components.mechanics.params import Fixed, Traction, MechanicsParams
+    >>> d = rectangle(1.0, 1.0, 0.5)
+    >>> mat = PoroMaterial.uniform(d.n_cells, E=1e9, nu=0.25, alpha=1.0, biot_modulus=1e10,
+    ...                            permeability=1e-15, viscosity=1e-3)
+    >>> bcs = (Fixed(boundary="bottom"), Traction(boundary="top", traction=(0.0, -1e6)))
+    >>> m = MechanicsSolver(d, mat, MechanicsParams(boundary_conditions=bcs))
+    >>> m.setup(0.0); m.do_step(0.0, 1.0)
+    >>> bool(m.get("displacement")[:, 1].min() < 0)
+    True
+    """
+
+    name = "mechanics"
+    _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
+
+    def __init__(self, domain: Domain, material: PoroMaterial, params: MechanicsParams) -> None:
+        if material.n_cells != domain.n_cells:
+            raise ValueError(f"material has {material.n_cells} cells, mesh has {domain.n_cells}")
+        self.domain, self.material, self.params = domain, material, params
+        self._plates = [bc for bc in params.boundary_conditions if isinstance(bc, RigidPlate)]
+        super().__init__(domain.n_nodes, domain.n_cells)
+        mesh = domain.mesh
+        elem = ElementTriP1() if params.element == "P1" else ElementTriP2()
+        order = 0 if params.element == "P1" else 2
+        self.basis = Basis(mesh, ElementVector(elem), intorder=max(order, 1))
+        self.p_basis = Basis(mesh, ElementTriP1(), quadrature=self.basis.quadrature)
+        self.ndof = self.basis.N
+        self._areas = domain.areas
+        self._op_lam = CellwiseMatrix.from_form(forms.lambda_part, self.basis)
+        self._op_mu = CellwiseMatrix.from_form(forms.mu_part, self.basis)
+        self._op_B = CellwiseMatrix.from_form(forms.biot_coupling, self.p_basis, self.basis)
+        inv_a = sp.diags(1.0 / self._areas)
+        self._Dxx, self._Dyy, self._Dxy = (
+            (inv_a @ cellwise_vector_operator(forms.strain_component(i, j), self.basis).T).tocsr()
+            for i, j in ((0, 0), (1, 1), (0, 1))
+        )
+        self._Dvol = (self._Dxx + self._Dyy).tocsr()
+        s0 = np.asarray(params.insitu_stress, dtype=float)
+        self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
+        self._build_constraints()
+        self._f_traction = self._traction_vector()
+        self._u = np.zeros(self.ndof)
+        self._factor: Factorization | None = None
+        self.n_factorizations = 0
+        self._inputs.update(
+            pressure=np.zeros(self.n_nodes),
+            stiffness_factor=np.ones(self.n_cells),
+            biot_alpha=material.alpha.copy(),
+            undrained_stabilisation=np.zeros(self.n_cells),
+            volumetric_strain_iterate=np.zeros(self.n_cells),
+        )
+
+    # -- declarations ---------------------------------------------------------------
+    def _declare(self) -> list[Variable]:
+        v = [
+            Variable(name="pressure", causality=I, location=N, unit="Pa",
+                     description="pore pressure acting through the Biot term"),
+            Variable(name="stiffness_factor", causality=I, location=C, unit="1",
+                     description="damage factor ρ: 1 intact, ρ0 damaged", lower=0.0,
+                     strict_lower=True),
+            Variable(name="biot_alpha", causality=I, location=C, unit="1",
+                     description="Biot–Willis coefficient α", lower=0.0),
+            Variable(name="undrained_stabilisation", causality=I, location=C, unit="Pa",
+                     description="α²M per cell for the undrained split (0: off)", lower=0.0),
+            Variable(name="volumetric_strain_iterate", causality=I, location=C, unit="1",
+                     description="previous-iterate ε_v for the undrained split"),
+            Variable(name="displacement", causality=O, location=N, unit="m", ncomp=2,
+                     description="displacement at mesh vertices"),
+            Variable(name="mean_total_stress", causality=O, location=C, unit="Pa",
+                     description="σ̄_t = tr(σ_t)/3 with σ_zz (plane strain), cell mean"),
+            Variable(name="volumetric_strain", causality=O, location=C, unit="1",
+                     description="div u, cell mean"),
+            Variable(name="strain", causality=O, location=C, unit="1", ncomp=3,
+                     description="(ε_xx, ε_yy, ε_xy), cell mean, tensor shear"),
+        ]
+        v += [Variable(name=f"plate_displacement_{pl.boundary}", causality=O, location=G, unit="m",
+                       description=f"normal displacement of the rigid plate on '{pl.boundary}'")
+              for pl in self._plates]
+        return v
+
+    # -- constraints and loads -----------------------------------------------------
+    def _dofs(self, boundary: str, comp: int) -> NDArray[np.int64]:
+        return self.basis.get_dofs(self.domain._boundary(boundary)).all(f"u^{comp + 1}")
+
+    def _build_constraints(self) -> None:
+        u_D = np.zeros(self.ndof)
+        fixed = np.zeros(self.ndof, dtype=bool)
+        for bc in self.params.boundary_conditions:
+            if isinstance(bc, Fixed):
+                for c in bc.components:
+                    k = 0 if c == "x" else 1
+                    d = self._dofs(bc.boundary, k)
+                    fixed[d] = True
+                    u_D[d] = bc.value[k]
+            elif isinstance(bc, Roller):
+                axis, _ = _axis_normal(self.domain, bc.boundary)
+                fixed[self._dofs(bc.boundary, axis)] = True
+        plate_of = -np.ones(self.ndof, dtype=np.int64)
+        self._plate_load = []
+        self._plate_dofs = []
+        for i, pl in enumerate(self._plates):
+            axis, sign = _axis_normal(self.domain, pl.boundary)
+            d = self._dofs(pl.boundary, axis)
+            d = d[~fixed[d]]
+            plate_of[d] = i
+            self._plate_load.append(-pl.force * sign)
+            self._plate_dofs.append(d)
+        free = np.flatnonzero(~fixed & (plate_of < 0))
+        n_red = free.size + len(self._plates)
+        rows = np.concatenate([free] + self._plate_dofs)
+        cols = np.concatenate(
+            [np.arange(free.size)] + [np.full(d.size, free.size + i) for i, d in enumerate(self._plate_dofs)]
+        )
+        self._T = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(self.ndof, n_red))
+        self._Tt = self._T.T.tocsr()
+        self._u_D = u_D
+        self._n_free = free.size
+        if n_red == 0:
+            raise ValueError("mechanics: every displacement dof is constrained")
+
+    def _traction_vector(self) -> NDArray[np.float64]:
+        f = np.zeros(self.ndof)
+        for bc in self.params.boundary_conditions:
+            if isinstance(bc, Traction):
+                fb = FacetBasis(self.domain.mesh, self.basis.elem, facets=self.domain._boundary(bc.boundary))
+                t = np.asarray(bc.traction, dtype=float)
+                tt = np.broadcast_to(t[:, None, None], (2, fb.nelems, fb.X.shape[-1]))
+                f += forms.traction_load.assemble(fb, t=tt)
+        return f
+
+    # -- assembly --------------------------------------------------------------------
+    def _stiffness(self) -> sp.csr_matrix:
+        rho = self._inputs["stiffness_factor"]
+        K = self._op_lam.matrix(rho * self.material.lam) + self._op_mu.matrix(rho * self.material.mu)
+        Lm = self._inputs["undrained_stabilisation"]
+        if np.any(Lm > 0):
+            K = K + self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol
+        return K.tocsr()
+
+    def _coupling(self) -> sp.csr_matrix:
+        return self._op_B.matrix(self._inputs["biot_alpha"])
+
+    def _prestress(self) -> NDArray[np.float64]:
+        s = self._s0
+        if self.params.prestress_follows_damage:
+            s = s * self._inputs["stiffness_factor"][:, None]
+        return s
+
+    def _external_load(self) -> NDArray[np.float64]:
+        """f = ∫ t·η − ∫ ζσ0:∇ˢη (+ undrained-split memory term)."""
+        s = self._prestress() * self._areas[:, None]
+        f = self._f_traction - (self._Dxx.T @ s[:, 0] + self._Dyy.T @ s[:, 1] + 2 * self._Dxy.T @ s[:, 2])
+        Lm = self._inputs["undrained_stabilisation"]
+        if np.any(Lm > 0):
+            f = f + self._Dvol.T @ (Lm * self._areas * self._inputs["volumetric_strain_iterate"])
+        return f
+
+    def _plate_rhs(self) -> NDArray[np.float64]:
+        r = np.zeros(self._T.shape[1])
+        for i, load in enumerate(self._plate_load):
+            r[self._n_free + i] = load
+        return r
+
+    def system(self) -> MechanicsSystem:
+        """Assembled operators at the current inputs (for the monolithic reference)."""
+        return MechanicsSystem(K=self._stiffness(), B=self._coupling(), T=self._T,
+                               f=self._external_load(), u_D=self._u_D)
+
+    @property
+    def plate_rhs(self) -> NDArray[np.float64]:
+        """Reduced right-hand side of the plate resultants."""
+        return self._plate_rhs()
+
+    # -- solving ---------------------------------------------------------------------
+    def _ensure_factor(self) -> None:
+        if self._factor is None or self._dirty:
+            K = self._stiffness()
+            self._Kred = (self._Tt @ K @ self._T).tocsc()
+            self._K = K
+            self._factor = Factorization(self._Kred, spd=True)
+            self.n_factorizations += 1
+            self._dirty = False
+
+    def _solve(self) -> None:
+        self._ensure_factor()
+        f = self._external_load() + self._coupling() @ self._inputs["pressure"]
+        rhs = self._Tt @ (f - self._K @ self._u_D) + self._plate_rhs()
+        u = self._T @ self._factor.solve(rhs) + self._u_D
+        if not np.all(np.isfinite(u)):
+            raise FloatingPointError("mechanics: non-finite displacement (singular system?)")
+        self._u = u
+
+    def setup(self, start_time: float = 0.0) -> None:
+        super().setup(start_time)
+        if self.params.equilibrate_at_start:
+            self._solve()
+
+    def do_step(self, t: float, dt: float) -> None:
+        self._check_step(t, dt)
+        self._solve()
+        self._time = t + dt
+
+    def load_solution(self, t: float, u: NDArray[np.float64]) -> None:
+        """Accept a displacement computed elsewhere (monolithic reference) at time ``t``."""
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.ndof,):
+            raise InputError(f"mechanics.load_solution: expected {self.ndof} dofs, got {u.shape}")
+        self._u = u.copy()
+        self._time = float(t)
+
+    # -- outputs -------------------------------------------------------------------------
+    def _output(self, name: str) -> NDArray[np.float64]:
+        u = self._u
+        if name == "displacement":
+            nd = self.basis.nodal_dofs
+            return np.stack([u[nd[0]], u[nd[1]]], axis=1)
+        if name == "volumetric_strain":
+            return self._Dvol @ u
+        if name == "strain":
+            return np.stack([self._Dxx @ u, self._Dyy @ u, self._Dxy @ u], axis=1)
+        if name == "mean_total_stress":
+            return self.mean_total_stress(u, self._inputs["pressure"])
+        if name.startswith("plate_displacement_"):
+            i = [f"plate_displacement_{p.boundary}" for p in self._plates].index(name)
+            return np.asarray(u[self._plate_dofs[i][0]]) if self._plate_dofs[i].size else np.asarray(0.0)
+        raise InputError(f"mechanics: no output '{name}'")  # pragma: no cover
+
+    def mean_total_stress(self, u: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
+        """σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ per cell (see module docstring)."""
+        rho = self._inputs["stiffness_factor"]
+        s0 = self._prestress()
+        s0_mean = (s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0
+        p_bar = self.p_cell_mean(p)
+        return s0_mean + rho * self.material.K_b * (self._Dvol @ u) - self._inputs["biot_alpha"] * p_bar
+
+    def p_cell_mean(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
+        return np.asarray(p)[self.domain.mesh.t].mean(axis=0)
+
+    @property
+    def volumetric_strain_operator(self) -> sp.csr_matrix:
+        """(n_cells × n_dofs) cell-mean div operator."""
+        return self._Dvol
+
+    # -- state -----------------------------------------------------------------------
+    def get_state(self) -> ComponentState:
+        return ComponentState(
+            component=self.name,
+            time=self._time,
+            fields={"u": self._u.copy(), **{f"in:{k}": v.copy() for k, v in self._inputs.items()}},
+        ).copy()
+
+    def set_state(self, state: ComponentState) -> None:
+        if state.component != self.name:
+            raise InputError(f"mechanics.set_state: state belongs to '{state.component}'")
+        st = state.copy()
+        if st.fields["u"].shape != self._u.shape:
+            raise InputError("mechanics.set_state: state is for another mesh")
+        self._u = st.fields["u"]
+        for k, v in st.fields.items():
+            if k.startswith("in:"):
+                self.set(k[3:], v)
+        self._time = st.time
