@@ -194,7 +194,7 @@ class MechanicsSolver(ComponentBase):
             self._plate_dofs.append(d)
         free = np.flatnonzero(~fixed & (plate_of < 0))
         n_red = free.size + len(self._plates)
-        rows = np.concatenate([free] + self._plate_dofs)
+        rows = np.concatenate([free, *self._plate_dofs])
         cols = np.concatenate(
             [np.arange(free.size)] + [np.full(d.size, free.size + i) for i, d in enumerate(self._plate_dofs)]
         )

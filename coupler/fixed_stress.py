@@ -1,0 +1,194 @@
+r"""Iterative splits of Biot's problem over two components with rollback.
+
+Every time step iterates until the pressure and the mean total stress stop changing:
+
+* ``fixed_stress`` (default): flow with σ̄ frozen and the cell-wise stabilisation
+  L(x) = s·α²/K_dr(x), then mechanics with the new pressure;
+* ``fixed_strain``: the same order with L = 0 (ε_v frozen);
+* ``drained``: mechanics with the pressure frozen, then flow with ε_v frozen (L = 0);
+* ``undrained``: mechanics with the fluid mass frozen — the stiffness gains α²M (div, div)
+  (mechanics input ``undrained_stabilisation``) — then flow with ε_v frozen.
+
+Before every pass both components are rolled back to the start-of-step state with
+``set_state``, so the loop works unchanged over FMUs. The iteration variable is the flow
+input x = (p, σ̄); an acceleration (none, Aitken, Anderson/IQN-ILS) maps H(x^k) to x^{k+1}.
+A step that does not converge raises :class:`CouplingDidNotConverge` with its residual
+history; it never returns unconverged.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from components.interface import Component, ComponentState
+
+from .acceleration import make_acceleration
+from .settings import CouplingDidNotConverge, CouplingSettings, IterationResidual, StepReport
+
+__all__ = ["SplitCoupler"]
+
+Vec = NDArray[np.float64]
+
+
+class SplitCoupler:
+    """Iterative coupling of a flow and a mechanics component.
+
+    Parameters
+    ----------
+    mechanics, flow
+        Components exposing the variables of :mod:`components.mechanics` and
+        :mod:`components.flow` (in-process solvers or FMU adapters).
+    settings
+        Scheme, tolerances and acceleration.
+    undrained_modulus
+        Per-cell α²M, needed only by the ``undrained`` scheme.
+    """
+
+    def __init__(self, mechanics: Component, flow: Component, settings: CouplingSettings,
+                 *, undrained_modulus: Vec | None = None) -> None:
+        if settings.scheme == "monolithic":
+            raise ValueError("SplitCoupler: use MonolithicCoupler for scheme 'monolithic'")
+        if settings.scheme == "undrained" and undrained_modulus is None:
+            raise ValueError("coupling.scheme = 'undrained' needs a finite Biot modulus (α²M per cell)")
+        self.mechanics, self.flow, self.settings = mechanics, flow, settings
+        self.acc = make_acceleration(settings.acceleration, depth=settings.anderson_depth,
+                                     reuse=settings.reuse, relaxation=settings.relaxation)
+        self._n_p = flow.n_nodes
+        self._undrained = undrained_modulus
+        self.reports: list[StepReport] = []
+        self._flow_first = settings.scheme in ("fixed_stress", "fixed_strain")
+
+    # -- set-up ---------------------------------------------------------------------
+    def initialize(self, start_time: float = 0.0) -> None:
+        """Set up both components and hand the initial σ̄ and p over consistently."""
+        p0 = self.flow.get("initial_pressure")
+        self.mechanics.set("pressure", p0)
+        if self.settings.scheme in ("fixed_strain", "drained", "undrained"):
+            self.flow.set("stabilisation_scale", 0.0)
+        if self.settings.scheme == "undrained":
+            self.mechanics.set("undrained_stabilisation", self._undrained)
+        self.mechanics.setup(start_time)
+        sigma0 = self.mechanics.get("mean_total_stress")
+        self.flow.set("reference_mean_total_stress", sigma0)
+        self.flow.set("mean_total_stress", sigma0)
+        self.flow.set("pressure_iterate", p0)
+        self.flow.setup(start_time)
+
+    # -- one step ---------------------------------------------------------------------
+    def step(self, t: float, dt: float, well_pressure: float | None = None) -> StepReport:
+        """Advance both components from ``t`` to ``t + dt``; raise if not converged."""
+        s = self.settings
+        saved = (self.flow.get_state(), self.mechanics.get_state())
+        x = self._start_vector()
+        self.acc.start_step()
+        history: list[IterationResidual] = []
+        for k in range(1, s.max_iterations + 1):
+            self._rollback(saved)
+            hx = self._pass(x, t, dt, well_pressure)
+            history.append(self._residual(k, x, hx))
+            if self._converged(history[-1]):
+                self._finish()
+                report = StepReport(time=t + dt, dt=dt, iterations=k, converged=True,
+                                    history=tuple(history))
+                self.reports.append(report)
+                return report
+            try:
+                self._check_divergence(history, t, dt)
+            except CouplingDidNotConverge:
+                self._rollback(saved)
+                raise
+            x = self._unscale(self.acc.update(self._scale(x), self._scale(hx)))
+        self._rollback(saved)
+        raise CouplingDidNotConverge(
+            f"{s.scheme} coupling did not converge in {s.max_iterations} iterations",
+            time=t, dt=dt, history=tuple(history))
+
+    def _start_vector(self) -> Vec:
+        p = self.flow.get("pressure")
+        sig = self.flow.get("reference_mean_total_stress")
+        self._p_scale = max(float(np.max(np.abs(p))), 1.0)
+        self._s_scale = max(float(np.max(np.abs(sig))), 1.0)
+        self._eps_iter = self.mechanics.get("volumetric_strain")
+        return np.concatenate([p, sig])
+
+    def _rollback(self, saved: tuple[ComponentState, ComponentState]) -> None:
+        self.flow.set_state(saved[0])
+        self.mechanics.set_state(saved[1])
+
+    def _pass(self, x: Vec, t: float, dt: float, well_pressure: float | None) -> Vec:
+        """One flow+mechanics pass in the scheme's order; returns H(x) = (p, σ̄)."""
+        p_in, sig_in = x[: self._n_p], x[self._n_p:]
+        if well_pressure is not None:
+            self.flow.set("well_pressure", well_pressure)
+        if self._flow_first:
+            p = self._flow(sig_in, p_in, t, dt)
+            sig = self._mech(p, t, dt)
+        else:
+            sig = self._mech(p_in, t, dt)
+            p = self._flow(sig, p_in, t, dt)
+        return np.concatenate([p, sig])
+
+    def _flow(self, sig: Vec, p_iter: Vec, t: float, dt: float) -> Vec:
+        self.flow.set("mean_total_stress", sig)
+        self.flow.set("pressure_iterate", p_iter)
+        self.flow.do_step(t, dt)
+        return self.flow.get("pressure")
+
+    def _mech(self, p: Vec, t: float, dt: float) -> Vec:
+        self.mechanics.set("pressure", p)
+        if self.settings.scheme == "undrained":
+            self.mechanics.set("volumetric_strain_iterate", self._eps_iter)
+        self.mechanics.do_step(t, dt)
+        if self.settings.scheme == "undrained":
+            self._eps_iter = self.mechanics.get("volumetric_strain")
+        return self.mechanics.get("mean_total_stress")
+
+    def _finish(self) -> None:
+        """Close the step: σ̄^{n+1} is the mechanics output, consistent with p^{n+1}."""
+        if self._flow_first:
+            self.flow.set("reference_mean_total_stress", self.mechanics.get("mean_total_stress"))
+        self.acc.end_step()
+
+    # -- measures -----------------------------------------------------------------------
+    def _scale(self, x: Vec) -> Vec:
+        y = x.copy()
+        y[: self._n_p] /= self._p_scale
+        y[self._n_p:] /= self._s_scale
+        return y
+
+    def _unscale(self, y: Vec) -> Vec:
+        x = y.copy()
+        x[: self._n_p] *= self._p_scale
+        x[self._n_p:] *= self._s_scale
+        return x
+
+    def _residual(self, k: int, x: Vec, hx: Vec) -> IterationResidual:
+        n = self._n_p
+        dp, ds = hx[:n] - x[:n], hx[n:] - x[n:]
+        if not (np.all(np.isfinite(hx))):
+            return IterationResidual(k, np.inf, np.inf, np.inf, np.inf)
+        return IterationResidual(
+            iteration=k,
+            pressure_rms=float(np.linalg.norm(dp) / np.sqrt(dp.size)),
+            pressure_rel=float(np.linalg.norm(dp) / max(np.linalg.norm(hx[:n]), 1e-300)),
+            stress_rms=float(np.linalg.norm(ds) / np.sqrt(ds.size)),
+            stress_rel=float(np.linalg.norm(ds) / max(np.linalg.norm(hx[n:]), 1e-300)),
+        )
+
+    def _converged(self, r: IterationResidual) -> bool:
+        s = self.settings
+        ok_p = r.pressure_rel <= s.rel_tol or r.pressure_rms <= s.abs_tol_pressure
+        ok_s = r.stress_rel <= s.rel_tol or r.stress_rms <= s.abs_tol_stress
+        return ok_p and ok_s
+
+    def _check_divergence(self, history: list[IterationResidual], t: float, dt: float) -> None:
+        last = history[-1]
+        ref_p = max(h.pressure_rms for h in history[:2])
+        ref_s = max(h.stress_rms for h in history[:2])
+        grow = max(last.pressure_rms / max(ref_p, 1e-300) if ref_p > 0 else 0.0,
+                   last.stress_rms / max(ref_s, 1e-300) if ref_s > 0 else 0.0)
+        if not np.isfinite(last.pressure_rms) or grow > self.settings.divergence_factor:
+            raise CouplingDidNotConverge(
+                f"{self.settings.scheme} coupling diverged (residual grew ×{grow:.3g})",
+                time=t, dt=dt, history=tuple(history))

@@ -1,0 +1,114 @@
+r"""Monolithic reference: the same discretisation as the split, solved as one block system.
+
+Unknowns are the reduced displacement ũ (u = Tũ + u_D, rigid plates condensed) and the free
+pressures. Backward Euler, written symmetric:
+
+.. math::
+
+    \begin{bmatrix} \tilde K & -\tilde B \\ -\tilde B^T & -(M_S + \Delta t A + A_\beta)\end{bmatrix}
+    \begin{bmatrix}\tilde u \\ p\end{bmatrix}
+    = \begin{bmatrix}\tilde f \\ B^T(u_D - u^n) - (M_S + A_\beta) p^n\end{bmatrix}.
+
+It needs the assembled operators, so it runs on the in-process solvers only; a block
+factorisation is kept while the coefficients and Δt do not change. The matrix is scaled
+symmetrically (unit diagonal magnitudes) before SuperLU, which performance.md §4 found
+essential for accuracy and speed on this saddle-point system.
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from components.flow import FlowSolver
+from components.mechanics import MechanicsSolver
+
+from .settings import CouplingSettings, StepReport
+
+__all__ = ["MonolithicCoupler"]
+
+
+def _digest(*arrays) -> str:
+    h = hashlib.sha1()
+    for a in arrays:
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+class MonolithicCoupler:
+    """One block solve per step; same interface as :class:`coupler.SplitCoupler`."""
+
+    def __init__(self, mechanics: MechanicsSolver, flow: FlowSolver,
+                 settings: CouplingSettings | None = None) -> None:
+        if not (isinstance(mechanics, MechanicsSolver) and isinstance(flow, FlowSolver)):
+            raise TypeError("the monolithic reference needs the in-process solvers (not FMUs)")
+        self.mechanics, self.flow = mechanics, flow
+        self.settings = settings or CouplingSettings(scheme="monolithic")
+        self.reports: list[StepReport] = []
+        self._key: str | None = None
+        self.n_factorizations = 0
+
+    def initialize(self, start_time: float = 0.0) -> None:
+        p0 = self.flow.get("initial_pressure")
+        self.mechanics.set("pressure", p0)
+        self.mechanics.setup(start_time)
+        sigma0 = self.mechanics.get("mean_total_stress")
+        self.flow.set("reference_mean_total_stress", sigma0)
+        self.flow.set("mean_total_stress", sigma0)
+        self.flow.set("pressure_iterate", p0)
+        self.flow.setup(start_time)
+
+    def _assemble(self, dt: float) -> None:
+        m, f = self.mechanics, self.flow
+        key = _digest(m.get("stiffness_factor"), m.get("biot_alpha"), f.get("permeability"),
+                      f.get("stiffness_factor"), [dt])
+        if key == self._key:
+            return
+        ms, fs = m.system(), f.system()
+        T = ms.T
+        Kr = (T.T @ ms.K @ T).tocsr()
+        Br = (T.T @ ms.B).tocsr()
+        S = (fs.M_S + dt * fs.A + fs.A_beta).tocsr()
+        free = np.setdiff1d(np.arange(f.n_nodes), fs.dirichlet)
+        self._free, self._D = free, fs.dirichlet
+        self._ms, self._fs, self._S = ms, fs, S
+        J = sp.bmat([[Kr, -Br[:, free]], [-Br[:, free].T, -S[free][:, free]]]).tocsc()
+        d = np.sqrt(np.maximum(np.abs(J.diagonal()), 1e-300))
+        self._scale = 1.0 / d
+        Ds = sp.diags(self._scale)
+        self._lu = spla.splu((Ds @ J @ Ds).tocsc(), permc_spec="COLAMD")
+        self._Br, self._Kr = Br, Kr
+        self._key = key
+        self.n_factorizations += 1
+
+    def step(self, t: float, dt: float, well_pressure: float | None = None) -> StepReport:
+        """Advance from ``t`` to ``t + dt`` with one block solve."""
+        m, f = self.mechanics, self.flow
+        if well_pressure is not None:
+            f.set("well_pressure", well_pressure)
+        self._assemble(dt)
+        ms, fs, free, D = self._ms, self._fs, self._free, self._D
+        ms = m.system()  # loads (prestress follows damage) may change without the matrix
+        un, pn = m._u.copy(), f.get("pressure")
+        pD = f.system().values
+        nr = self._Kr.shape[0]
+        rhs_u = ms.T.T @ (ms.f - self._ms.K @ ms.u_D) + m.plate_rhs + self._Br[:, D] @ pD
+        rhs_p_full = self._ms.B.T @ (ms.u_D - un) - (fs.M_S + fs.A_beta) @ pn
+        rhs_p = rhs_p_full[free] + self._S[free][:, D] @ pD
+        rhs = np.concatenate([rhs_u, rhs_p]) * self._scale
+        sol = self._lu.solve(rhs) * self._scale
+        p = np.empty(f.n_nodes)
+        p[free], p[D] = sol[nr:], pD
+        u = ms.T @ sol[:nr] + ms.u_D
+        if not (np.all(np.isfinite(u)) and np.all(np.isfinite(p))):
+            raise FloatingPointError("monolithic: non-finite solution")
+        m.set("pressure", p)
+        m.load_solution(t + dt, u)
+        resid = self._S @ p - (fs.M_S + fs.A_beta) @ pn + self._ms.B.T @ (u - un)
+        f.load_solution(t + dt, p, m.get("mean_total_stress"), residual=resid, dt=dt)
+        report = StepReport(time=t + dt, dt=dt, iterations=1, converged=True)
+        self.reports.append(report)
+        return report
