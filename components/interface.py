@@ -216,7 +216,7 @@ class ComponentBase:
                 i = int(np.flatnonzero(viol.reshape(-1))[0])
                 op = ">" if var.strict_lower else ">="
                 raise InputError(
-                    f"{self.name}.{name}: value {arr.reshape(-1)[i]!r} at index {i} "
+                    f"{self.name}.{name}: value {float(arr.reshape(-1)[i])!r} at index {i} "
                     f"violates {name} {op} {var.lower}"
                 )
         old = self._inputs.get(name)

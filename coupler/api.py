@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from components.flow import FlowParams, FlowSolver
-from components.interface import Component
+from components.interface import Causality, Component
 from components.materials import PoroMaterial
 from components.mechanics import MechanicsParams, MechanicsSolver
 from components.mesh import Domain
@@ -108,8 +108,13 @@ class Simulation:
         return out
 
     def field(self, name: str) -> NDArray[np.float64]:
-        """An output of either component by name (flow first)."""
-        for c in (self.flow, self.mechanics):
+        """An output of either component by name (inputs only if no component outputs it)."""
+        comps = (self.flow, self.mechanics)
+        for c in comps:
+            v = c.variables.get(name)
+            if v is not None and v.causality is Causality.OUTPUT:
+                return c.get(name)
+        for c in comps:
             if name in c.variables:
                 return c.get(name)
         raise KeyError(f"no field '{name}' in flow or mechanics")

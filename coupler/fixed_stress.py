@@ -66,9 +66,10 @@ class SplitCoupler:
         self.mechanics.set("pressure", p0)
         if self.settings.scheme in ("fixed_strain", "drained", "undrained"):
             self.flow.set("stabilisation_scale", 0.0)
-        if self.settings.scheme == "undrained":
-            self.mechanics.set("undrained_stabilisation", self._undrained)
         self.mechanics.setup(start_time)
+        if self.settings.scheme == "undrained":
+            # after the initial equilibrium: the α²M term acts only inside the iteration
+            self.mechanics.set("undrained_stabilisation", self._undrained)
         sigma0 = self.mechanics.get("mean_total_stress")
         self.flow.set("reference_mean_total_stress", sigma0)
         self.flow.set("mean_total_stress", sigma0)

@@ -75,7 +75,7 @@ class FlowSolver(ComponentBase):
     """
 
     name = "flow"
-    _matrix_inputs = frozenset({"permeability", "biot_alpha", "stiffness_factor"})
+    _matrix_inputs = frozenset({"permeability", "biot_alpha", "stiffness_factor", "stabilisation_scale"})
 
     def __init__(self, domain: Domain, material: PoroMaterial, params: FlowParams) -> None:
         if material.n_cells != domain.n_cells:
@@ -181,8 +181,6 @@ class FlowSolver(ComponentBase):
 
     def set(self, name: str, values) -> None:
         super().set(name, values)
-        if name == "stabilisation_scale":
-            self._dirty = True
         if name == "reference_mean_total_stress":
             self._sigma_ref = self._inputs[name].copy()
 

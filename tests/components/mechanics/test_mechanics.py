@@ -1,0 +1,115 @@
+"""Mechanics component: patch tests, symmetry, plate, prestress and P1/P2 agreement."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from components.materials import PoroMaterial
+from components.mechanics import Fixed, MechanicsParams, MechanicsSolver, RigidPlate, Roller, Traction
+from components.mesh import rectangle
+
+E, NU = 1e9, 0.25
+
+
+def _solver(bcs, *, element="P1", size=0.25, insitu=(0.0, 0.0, 0.0, 0.0), follows=False):
+    d = rectangle(1.0, 2.0, size)
+    mat = PoroMaterial.uniform(d.n_cells, E=E, nu=NU, alpha=0.8, biot_modulus=1e10,
+                               permeability=1e-15, viscosity=1e-3)
+    m = MechanicsSolver(d, mat, MechanicsParams(boundary_conditions=tuple(bcs), element=element,
+                                                insitu_stress=insitu, prestress_follows_damage=follows))
+    m.setup(0.0)
+    return m, mat
+
+
+OEDO = [Fixed(boundary="bottom"), Roller(boundary="left"), Roller(boundary="right"),
+        Traction(boundary="top", traction=(0.0, -1e6))]
+
+
+@pytest.mark.parametrize("element", ["P1", "P2"])
+def test_oedometric_patch_test_is_exact(element):
+    m, mat = _solver(OEDO, element=element)
+    m.do_step(0.0, 1.0)
+    kv = mat.lam[0] + 2 * mat.mu[0]
+    eps = m.get("strain")
+    # a uniform strain state is in the FE space: exact to round-off (1e-12 relative)
+    np.testing.assert_allclose(eps[:, 1], -1e6 / kv, rtol=1e-10)
+    np.testing.assert_allclose(eps[:, 0], 0.0, atol=1e-12 * 1e6 / kv)
+    # plane-strain mean total stress includes σ_zz = ν/(1−ν) σ_yy: (1 + 2ν/(1−ν))/3 σ_yy
+    np.testing.assert_allclose(m.get("mean_total_stress"), -1e6 * (1 + 2 * NU / (1 - NU)) / 3, rtol=1e-10)
+
+
+@pytest.mark.parametrize("element", ["P1", "P2"])
+def test_rigid_plate_carries_its_resultant(element):
+    bcs = [Fixed(boundary="bottom", components=("y",)), Roller(boundary="left"), RigidPlate(boundary="top", force=2e6)]
+    m, _ = _solver(bcs, element=element)
+    m.do_step(0.0, 1.0)
+    u = m.get("displacement")
+    top = np.isclose(m.domain.mesh.p[1], 2.0)
+    # uniform normal displacement on the plate (round-off)
+    assert np.ptp(u[top, 1]) < 1e-12 * abs(u[top, 1]).max()
+    # uniaxial plane strain: ε_yy = −(1−ν²) F/(width E)
+    np.testing.assert_allclose(m.get("plate_displacement_top"), -2.0 * (1 - NU**2) * 2e6 / E, rtol=1e-10)
+
+
+def test_uniform_insitu_stress_with_balancing_traction_gives_no_displacement():
+    s = (-3e6, -1e6, 0.0, -2e6)
+    bcs = [Fixed(boundary="bottom", components=("y",)), Roller(boundary="left"),
+           Traction(boundary="top", traction=(0.0, -1e6)), Traction(boundary="right", traction=(-3e6, 0.0))]
+    m, _ = _solver(bcs, insitu=s)
+    m.do_step(0.0, 1.0)
+    # the in-situ stress is already in equilibrium with the boundary tractions (seed eq. 27)
+    assert np.abs(m.get("displacement")).max() < 1e-15
+    np.testing.assert_allclose(m.get("mean_total_stress"), (s[0] + s[1] + s[3]) / 3, rtol=1e-12)
+
+
+def test_prestress_following_damage_opens_a_weak_cell_region():
+    s = (-3e6, -3e6, 0.0, -3e6)
+    bcs = [Roller(boundary="bottom"), Roller(boundary="left"), Roller(boundary="right"), Roller(boundary="top")]
+    m, _ = _solver(bcs, insitu=s, follows=True)
+    c = m.domain.centroids
+    weak = np.hypot(c[:, 0] - 0.5, c[:, 1] - 1.0) < 0.3
+    m.set("stiffness_factor", np.where(weak, 1e-3, 1.0))
+    m.do_step(0.0, 1.0)
+    # without its compressive prestress the weak region is pushed inward by the surrounding rock
+    assert m.get("volumetric_strain")[weak].mean() < 0
+
+
+def test_mirror_symmetry_of_a_symmetric_problem():
+    bcs = [Fixed(boundary="bottom"), Traction(boundary="top", traction=(0.0, -1e6))]
+    m, _ = _solver(bcs, size=0.1)
+    m.do_step(0.0, 1.0)
+    p = m.domain.mesh.p
+    u = m.get("displacement")
+    mirror = np.array([np.argmin(np.hypot(p[0] - (1.0 - x), p[1] - y)) for x, y in p.T])
+    # the structured mesh is not mirror symmetric; the discretisation error (h = 0.1) is
+    # what remains, so compare to 2 % of the peak displacement
+    scale = np.abs(u[:, 1]).max()
+    assert np.abs(u[mirror, 1] - u[:, 1]).max() < 0.02 * scale
+    assert np.abs(u[mirror, 0] + u[:, 0]).max() < 0.02 * scale
+
+
+def test_stiffness_matrix_is_symmetric_and_rigid_modes_are_in_its_kernel():
+    m, _ = _solver([Fixed(boundary="bottom")])
+    K = m.system().K
+    assert abs(K - K.T).max() < 1e-9 * abs(K).max()
+    x, y = m.basis.doflocs
+    nd = m.basis.nodal_dofs
+    for mode in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), None):
+        u = np.zeros(m.ndof)
+        if mode is None:  # rotation
+            u[nd[0]], u[nd[1]] = -y[nd[1]], x[nd[0]]
+        else:
+            u[nd[0]], u[nd[1]] = mode
+        assert np.abs(K @ u).max() < 1e-8 * abs(K).max()
+
+
+def test_damage_update_refactorises_only_when_values_change():
+    m, _ = _solver(OEDO)
+    m.do_step(0.0, 1.0)
+    m.set("stiffness_factor", np.ones(m.n_cells))  # same values
+    m.do_step(1.0, 1.0)
+    assert m.n_factorizations == 1
+    m.set("stiffness_factor", np.full(m.n_cells, 0.5))
+    m.do_step(2.0, 1.0)
+    assert m.n_factorizations == 2

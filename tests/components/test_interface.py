@@ -1,0 +1,89 @@
+"""The shared component interface: declarations, validation and state copies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from components.flow import FlowParams, FlowSolver
+from components.interface import Causality, Component, ComponentState, InputError, Location
+from components.materials import PoroMaterial
+from components.mechanics import Fixed, MechanicsParams, MechanicsSolver
+from components.mesh import rectangle
+
+
+@pytest.fixture
+def pair():
+    d = rectangle(1.0, 1.0, 0.25)
+    mat = PoroMaterial.uniform(d.n_cells, E=1e9, nu=0.3, alpha=0.9, biot_modulus=1e10,
+                               permeability=1e-15, viscosity=1e-3)
+    m = MechanicsSolver(d, mat, MechanicsParams(boundary_conditions=(Fixed(boundary="bottom"),)))
+    f = FlowSolver(d, mat, FlowParams(drained=("top",)))
+    return m, f
+
+
+def test_components_satisfy_protocol(pair):
+    for c in pair:
+        assert isinstance(c, Component)
+
+
+def test_declared_variables_have_location_unit_and_causality(pair):
+    m, f = pair
+    names = {
+        "mechanics": {"pressure": "input", "stiffness_factor": "input", "biot_alpha": "input",
+                      "displacement": "output", "mean_total_stress": "output", "volumetric_strain": "output"},
+        "flow": {"mean_total_stress": "input", "permeability": "input", "biot_alpha": "input",
+                 "well_pressure": "input", "pressure": "output", "darcy_velocity": "output"},
+    }
+    for c in pair:
+        for name, caus in names[c.name].items():
+            v = c.variables[name]
+            assert v.causality == Causality(caus)
+            assert v.unit
+    assert m.variables["pressure"].location is Location.NODE
+    assert m.variables["mean_total_stress"].location is Location.CELL
+    assert f.variables["well_pressure"].location is Location.GLOBAL
+
+
+def test_set_rejects_bad_shape_nan_and_range_with_names(pair):
+    m, f = pair
+    with pytest.raises(InputError, match=r"mechanics.pressure: expected shape"):
+        m.set("pressure", np.zeros(3))
+    v = np.zeros(m.n_nodes)
+    v[2] = np.nan
+    with pytest.raises(InputError, match=r"non-finite value at index 2"):
+        m.set("pressure", v)
+    with pytest.raises(InputError, match=r"stiffness_factor: value 0.0 at index 0 violates stiffness_factor > 0"):
+        m.set("stiffness_factor", 0.0)
+    with pytest.raises(InputError, match=r"permeability"):
+        f.set("permeability", -1.0)
+    with pytest.raises(InputError, match=r"not an input"):
+        f.set("pressure", 0.0)
+
+
+def test_do_step_requires_setup_and_matching_time(pair):
+    m, _ = pair
+    with pytest.raises(RuntimeError, match="setup"):
+        m.do_step(0.0, 1.0)
+    m.setup(0.0)
+    with pytest.raises(InputError, match=r"component is at t=0\.0"):
+        m.do_step(5.0, 1.0)
+    with pytest.raises(InputError, match=r"dt must be finite and > 0"):
+        m.do_step(0.0, 0.0)
+
+
+def test_state_copy_is_deep():
+    s = ComponentState(component="x", time=1.0, fields={"a": np.ones(3)}, extra={"l": [1]})
+    c = s.copy()
+    c.fields["a"][0] = 5.0
+    c.extra["l"].append(2)
+    assert s.fields["a"][0] == 1.0
+    assert s.extra["l"] == [1]
+
+
+def test_state_of_other_component_rejected(pair):
+    m, f = pair
+    m.setup()
+    f.setup()
+    with pytest.raises(InputError, match="belongs to 'flow'"):
+        m.set_state(f.get_state())
