@@ -89,9 +89,10 @@ class Variable:
 class ComponentState:
     """A deep-copied snapshot of everything that evolves in a component.
 
-    ``fields`` holds numpy arrays (copied on construction and on :meth:`copy`), ``extra``
-    any other picklable data. Mutating a live component after ``get_state`` never changes
-    a snapshot, and restoring a snapshot never aliases it.
+    ``fields`` holds numpy arrays that the snapshot owns (components build it from fresh
+    copies), ``extra`` any other picklable data. Mutating a live component after
+    ``get_state`` never changes a snapshot, and ``set_state`` copies out of it, so restoring
+    a snapshot never aliases it; :meth:`copy` gives an independent duplicate.
     """
 
     component: str
@@ -152,12 +153,17 @@ class ComponentBase:
 
     name: str = "component"
     _matrix_inputs: frozenset[str] = frozenset()
+    #: inputs whose value changes are versioned (matrix inputs always are); others, such as
+    #: the pressure that changes every iteration, are stored without a comparison
+    _tracked_inputs: frozenset[str] = frozenset()
 
     def __init__(self, n_nodes: int, n_cells: int) -> None:
         self._n_nodes = int(n_nodes)
         self._n_cells = int(n_cells)
         self._vars = {v.name: v for v in self._declare()}
         self._inputs: dict[str, NDArray[np.float64]] = {}
+        #: bumped whenever an input's value really changes (caches key on it)
+        self._version: dict[str, int] = {}
         self._time = 0.0
         self._is_setup = False
         self._dirty = True
@@ -219,10 +225,30 @@ class ComponentBase:
                     f"{self.name}.{name}: value {float(arr.reshape(-1)[i])!r} at index {i} "
                     f"violates {name} {op} {var.lower}"
                 )
+        self._store(name, arr)
+
+    def _store(self, name: str, arr: NDArray[np.float64]) -> None:
         old = self._inputs.get(name)
-        if name in self._matrix_inputs and (old is None or not np.array_equal(old, arr)):
-            self._dirty = True
-        self._inputs[name] = np.array(arr, copy=True)
+        if name not in self._matrix_inputs and name not in self._tracked_inputs:
+            self._inputs[name] = np.array(arr, dtype=float, copy=True)
+            return
+        if old is None or old.shape != arr.shape or not np.array_equal(old, arr):
+            self._version[name] = self._version.get(name, 0) + 1
+            if name in self._matrix_inputs:
+                self._dirty = True
+        self._inputs[name] = np.array(arr, dtype=float, copy=True)
+
+    def _restore_inputs(self, fields: Mapping[str, NDArray[np.float64]]) -> None:
+        """Restore inputs saved by ``get_state`` (keys ``in:<name>``), without re-validation."""
+        for k, v in fields.items():
+            if k.startswith("in:"):
+                name = k[3:]
+                if name not in self._vars:
+                    raise InputError(f"{self.name}.set_state: unknown input '{name}' in state")
+                self._store(name, v)
+
+    def _versions(self, *names: str) -> tuple[int, ...]:
+        return tuple(self._version.get(n, 0) for n in names)
 
     def get(self, name: str) -> NDArray[np.float64]:
         """Return a copy of a variable's current value."""

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -96,15 +97,15 @@ class PoroMaterial:
     def n_cells(self) -> int:
         return int(self.E.size)
 
-    @property
+    @cached_property
     def lam(self) -> NDArray[np.float64]:
         return lame(self.E, self.nu)[0]
 
-    @property
+    @cached_property
     def mu(self) -> NDArray[np.float64]:
         return lame(self.E, self.nu)[1]
 
-    @property
+    @cached_property
     def K_b(self) -> NDArray[np.float64]:
         """Drained bulk modulus of the seed, eq. (20): (3λ + 2μ)/3 [Pa]."""
         return self.lam + 2.0 * self.mu / 3.0

@@ -65,59 +65,86 @@ class Aitken:
 
 
 class Anderson:
-    """IQN-ILS / Anderson type-II acceleration with optional reuse of earlier steps."""
+    """IQN-ILS / Anderson type-II acceleration with optional reuse of earlier steps.
+
+    The least-squares problem min ‖V c + r‖ is solved through the small Gram matrix VᵀV
+    (one BLAS product per iteration instead of a QR of the tall matrix); columns whose
+    normalised Gram eigenvalue falls below ``filter_eps`` are filtered out, which is the
+    QR filter of preCICE with threshold √filter_eps on the R diagonal.
+    """
 
     def __init__(self, depth: int = 5, reuse: int = 0, initial_relaxation: float = 1.0,
-                 filter_eps: float = 1e-10) -> None:
+                 filter_eps: float = 1e-14) -> None:
         if depth < 1:
             raise ValueError(f"coupling.anderson_depth = {depth}: must be >= 1")
         if reuse < 0:
             raise ValueError(f"coupling.reuse = {reuse}: must be >= 0")
         self.depth, self.reuse, self.omega0, self.eps = depth, reuse, initial_relaxation, filter_eps
-        self._old: deque[tuple[list[Vec], list[Vec]]] = deque(maxlen=max(reuse, 1))
+        self._old: deque[tuple[Vec, Vec]] = deque(maxlen=max(reuse, 1))
+        self._Vb: Vec | None = None
         self.start_step()
 
     def start_step(self) -> None:
-        self._V: list[Vec] = []
-        self._W: list[Vec] = []
+        self._count = 0  # columns filled in the ring buffers of this step
+        self._next = 0
         self._r_prev: Vec | None = None
         self._h_prev: Vec | None = None
 
-    def end_step(self) -> None:
-        if self.reuse > 0 and self._V:
-            self._old.append((self._V[-self.depth:], self._W[-self.depth:]))
+    def _buffers(self, n: int) -> None:
+        if self._Vb is None or self._Vb.shape[1] != n:
+            # rows, not columns: V[:k] stays contiguous, so V @ V.T is one BLAS call
+            self._Vb = np.empty((self.depth, n))
+            self._Wb = np.empty((self.depth, n))
 
-    def _columns(self) -> tuple[list[Vec], list[Vec]]:
-        V, W = list(reversed(self._V[-self.depth:])), list(reversed(self._W[-self.depth:]))
+    def end_step(self) -> None:
+        if self.reuse > 0 and self._count:
+            k = self._count
+            self._old.append((self._Vb[:k].copy(), self._Wb[:k].copy()))
+
+    def _matrices(self, n: int) -> tuple[Vec, Vec] | None:
+        k = self._count
+        Vs = [self._Vb[:k]] if k else []
+        Ws = [self._Wb[:k]] if k else []
         if self.reuse > 0:
             for Vo, Wo in reversed(self._old):
-                V += list(reversed(Vo))
-                W += list(reversed(Wo))
-        return V, W
+                if Vo.shape[1] == n:
+                    Vs.append(Vo)
+                    Ws.append(Wo)
+        if not Vs:
+            return None
+        if len(Vs) == 1:
+            return Vs[0], Ws[0]
+        return np.vstack(Vs), np.vstack(Ws)
 
     def update(self, x: Vec, hx: Vec) -> Vec:
         r = hx - x
+        self._buffers(r.size)
         if self._r_prev is not None:
-            self._V.append(r - self._r_prev)
-            self._W.append(hx - self._h_prev)
+            j = self._next
+            np.subtract(r, self._r_prev, out=self._Vb[j])
+            np.subtract(hx, self._h_prev, out=self._Wb[j])
+            self._next = (j + 1) % self.depth
+            self._count = min(self._count + 1, self.depth)
         self._r_prev, self._h_prev = r, hx
-        V, W = self._columns()
-        if not V or (V and V[0].shape != r.shape):
+        mats = self._matrices(r.size)
+        if mats is None:
             return x + self.omega0 * r
-        Vm, Wm = np.column_stack(V), np.column_stack(W)
-        # QR filter: drop columns that are (nearly) linearly dependent on newer ones
-        keep = list(range(Vm.shape[1]))
-        while keep:
-            q, rr = np.linalg.qr(Vm[:, keep])
-            d = np.abs(np.diag(rr))
-            bad = np.flatnonzero(d < self.eps * max(d.max(), 1e-300))
-            if bad.size == 0:
-                break
-            keep.pop(int(bad[-1]))
-        if not keep:
+        V, W = mats  # rows are the difference vectors
+        G = V @ V.T
+        nz = np.diag(G) > 0
+        if not np.all(nz):
+            V, W, G = V[nz], W[nz], G[np.ix_(nz, nz)]
+        if not (V.shape[0] and np.all(np.isfinite(G))):
             return x + self.omega0 * r
-        c = np.linalg.solve(rr, -(q.T @ r))
-        return hx + Wm[:, keep] @ c
+        d = np.sqrt(np.diag(G))
+        Gn = G / np.outer(d, d)
+        lam, Q = np.linalg.eigh(Gn)
+        keep = lam > self.eps * lam.max()
+        if not np.any(keep):
+            return x + self.omega0 * r
+        b = -(V @ r) / d
+        c = (Q[:, keep] @ ((Q[:, keep].T @ b) / lam[keep])) / d
+        return hx + c @ W
 
 
 def make_acceleration(kind: str, *, depth: int = 5, reuse: int = 0, relaxation: float = 1.0):

@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from components.interface import Component, ComponentState
+from components.timing import PhaseTimer
 
 from .acceleration import make_acceleration
 from .settings import CouplingDidNotConverge, CouplingSettings, IterationResidual, StepReport
@@ -57,6 +58,8 @@ class SplitCoupler:
         self._n_p = flow.n_nodes
         self._undrained = undrained_modulus
         self.reports: list[StepReport] = []
+        #: wall time of the coupler's own work: "exchange" (get/set/state), "acceleration"
+        self.timer = PhaseTimer()
         self._flow_first = settings.scheme in ("fixed_stress", "fixed_strain")
 
     # -- set-up ---------------------------------------------------------------------
@@ -99,7 +102,8 @@ class SplitCoupler:
             except CouplingDidNotConverge:
                 self._rollback(saved)
                 raise
-            x = self._unscale(self.acc.update(self._scale(x), self._scale(hx)))
+            with self.timer("acceleration"):
+                x = self._unscale(self.acc.update(self._scale(x), self._scale(hx)))
         self._rollback(saved)
         raise CouplingDidNotConverge(
             f"{s.scheme} coupling did not converge in {s.max_iterations} iterations",
@@ -114,8 +118,9 @@ class SplitCoupler:
         return np.concatenate([p, sig])
 
     def _rollback(self, saved: tuple[ComponentState, ComponentState]) -> None:
-        self.flow.set_state(saved[0])
-        self.mechanics.set_state(saved[1])
+        with self.timer("exchange"):
+            self.flow.set_state(saved[0])
+            self.mechanics.set_state(saved[1])
 
     def _pass(self, x: Vec, t: float, dt: float, well_pressure: float | None) -> Vec:
         """One flow+mechanics pass in the scheme's order; returns H(x) = (p, σ̄)."""
@@ -131,19 +136,24 @@ class SplitCoupler:
         return np.concatenate([p, sig])
 
     def _flow(self, sig: Vec, p_iter: Vec, t: float, dt: float) -> Vec:
-        self.flow.set("mean_total_stress", sig)
-        self.flow.set("pressure_iterate", p_iter)
+        with self.timer("exchange"):
+            self.flow.set("mean_total_stress", sig)
+            self.flow.set("pressure_iterate", p_iter)
         self.flow.do_step(t, dt)
-        return self.flow.get("pressure")
+        with self.timer("exchange"):
+            return self.flow.get("pressure")
 
     def _mech(self, p: Vec, t: float, dt: float) -> Vec:
-        self.mechanics.set("pressure", p)
-        if self.settings.scheme == "undrained":
-            self.mechanics.set("volumetric_strain_iterate", self._eps_iter)
+        undrained = self.settings.scheme == "undrained"
+        with self.timer("exchange"):
+            self.mechanics.set("pressure", p)
+            if undrained:
+                self.mechanics.set("volumetric_strain_iterate", self._eps_iter)
         self.mechanics.do_step(t, dt)
-        if self.settings.scheme == "undrained":
-            self._eps_iter = self.mechanics.get("volumetric_strain")
-        return self.mechanics.get("mean_total_stress")
+        with self.timer("exchange"):
+            if undrained:
+                self._eps_iter = self.mechanics.get("volumetric_strain")
+            return self.mechanics.get("mean_total_stress")
 
     def _finish(self) -> None:
         """Close the step: σ̄^{n+1} is the mechanics output, consistent with p^{n+1}."""

@@ -37,6 +37,7 @@ from ..fem import CellwiseMatrix, Factorization
 from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
 from ..materials import PoroMaterial
 from ..mesh import Domain
+from ..timing import PhaseTimer
 from . import forms
 from .params import FlowParams
 
@@ -82,6 +83,12 @@ class FlowSolver(ComponentBase):
             raise ValueError(f"material has {material.n_cells} cells, mesh has {domain.n_cells}")
         self.domain, self.material, self.params = domain, material, params
         super().__init__(domain.n_nodes, domain.n_cells)
+        self.timer = PhaseTimer()
+        with self.timer("assembly"):
+            self._assemble_operators()
+
+    def _assemble_operators(self) -> None:
+        domain, material, params = self.domain, self.material, self.params
         mesh = domain.mesh
         self.basis = Basis(mesh, ElementTriP1(), intorder=2)
         self._areas = domain.areas
@@ -116,7 +123,7 @@ class FlowSolver(ComponentBase):
         self._factor: Factorization | None = None
         self._factor_dt: float | None = None
         self.n_factorizations = 0
-        self._last_residual = np.zeros(domain.n_nodes)
+        self._last_residual = np.zeros(self._D.size)  # at Dirichlet nodes: [well, drained]
         self._last_dt = 1.0
         self._inputs.update(
             mean_total_stress=np.zeros(nt),
@@ -203,17 +210,26 @@ class FlowSolver(ComponentBase):
     def _ensure_factor(self, dt: float) -> None:
         if self._factor is not None and not self._dirty and self._factor_dt == dt:
             return
-        sysm = self.system()
-        alpha, kb = self._inputs["biot_alpha"], self._kb()
-        self._M_S, self._A, self._A_b = sysm.M_S, sysm.A, sysm.A_beta
-        self._M_K = self._op_avg.matrix(alpha**2 / kb)
-        self._M_L = self._op_avg.matrix(self._stab())
-        self._C_K = self._Csum @ sp.diags(alpha / kb)
-        S = (self._M_S + self._M_L + dt * self._A + self._A_b).tocsr()
-        self._S = S
-        self._S_ff = S[self._free][:, self._free].tocsc()
-        self._S_fd = S[self._free][:, self._D].tocsr()
-        self._factor = Factorization(self._S_ff, spd=True)
+        with self.timer("assembly"):
+            sysm = self.system()
+            alpha, kb = self._inputs["biot_alpha"], self._kb()
+            self._M_S, self._A, self._A_b = sysm.M_S, sysm.A, sysm.A_beta
+            self._M_K = self._op_avg.matrix(alpha**2 / kb)
+            self._M_L = self._op_avg.matrix(self._stab())
+            self._C_K = (self._Csum @ sp.diags(alpha / kb)).tocsr()
+            S = (self._M_S + self._M_L + dt * self._A + self._A_b).tocsr()
+            self._S = S
+            # right-hand side operators: rhs = R_n p^n + R_k p^k − C_K (σ̄^k − σ̄^n)
+            self._R_n = (self._M_S + self._M_K + self._A_b).tocsr()
+            R_k = (self._M_L - self._M_K).tocsr()
+            R_k.eliminate_zeros()
+            scale = max(abs(self._M_K).max(), abs(self._M_L).max(), 1e-300) if self._M_K.nnz else 1.0
+            self._R_k = R_k if R_k.nnz and abs(R_k).max() > 1e-13 * scale else None
+            self._S_D = S[self._D].tocsr()
+            self._S_ff = S[self._free][:, self._free].tocsc()
+            self._S_fd = S[self._free][:, self._D].tocsr()
+        with self.timer("factorization"):
+            self._factor = Factorization(self._S_ff, spd=True)
         self._factor_dt = dt
         self.n_factorizations += 1
         self._dirty = False
@@ -223,15 +239,19 @@ class FlowSolver(ComponentBase):
         self._ensure_factor(dt)
         pn, pk = self._p, self._inputs["pressure_iterate"]
         sig = self._inputs["mean_total_stress"]
-        rhs = (self._M_S @ pn + self._M_L @ pk - self._M_K @ (pk - pn)
-               - self._C_K @ (sig - self._sigma_ref) + self._A_b @ pn)
-        p = np.empty_like(pn)
-        pD = self._dirichlet_values()
-        p[self._D] = pD
-        p[self._free] = self._factor.solve(rhs[self._free] - self._S_fd @ pD)
+        with self.timer("rhs"):
+            rhs = self._R_n @ pn - self._C_K @ (sig - self._sigma_ref)
+            if self._R_k is not None:
+                rhs += self._R_k @ pk
+            p = np.empty_like(pn)
+            pD = self._dirichlet_values()
+            p[self._D] = pD
+            b = rhs[self._free] - self._S_fd @ pD
+        with self.timer("solve"):
+            p[self._free] = self._factor.solve(b)
         if not np.all(np.isfinite(p)):
             raise FloatingPointError("flow: non-finite pressure (singular system?)")
-        self._last_residual = self._S @ p - rhs
+        self._last_residual = self._S_D @ p - rhs[self._D]
         self._last_dt = dt
         self._p = p
         self._sigma_ref = sig.copy()
@@ -250,7 +270,7 @@ class FlowSolver(ComponentBase):
         self._sigma_ref = np.asarray(sigma, dtype=float).copy()
         self._inputs["reference_mean_total_stress"] = self._sigma_ref.copy()
         if residual is not None:
-            self._last_residual, self._last_dt = np.asarray(residual, float).copy(), dt
+            self._last_residual, self._last_dt = np.asarray(residual, float)[self._D].copy(), dt
         self._time = float(t)
 
     # -- outputs ------------------------------------------------------------------------
@@ -260,10 +280,11 @@ class FlowSolver(ComponentBase):
         if name == "darcy_velocity":
             kmu = self._inputs["permeability"] / self.material.viscosity
             return -np.stack([kmu * (self._Gx @ self._p), kmu * (self._Gy @ self._p)], axis=1)
+        nw = self._well_nodes.size
         if name == "well_inflow":
-            return np.asarray(self._last_residual[self._well_nodes].sum() / self._last_dt)
+            return np.asarray(self._last_residual[:nw].sum() / self._last_dt)
         if name == "drained_outflow":
-            return np.asarray(-self._last_residual[self._drained_nodes].sum() / self._last_dt)
+            return np.asarray(-self._last_residual[nw:].sum() / self._last_dt)
         raise InputError(f"flow: no output '{name}'")  # pragma: no cover
 
     @property
@@ -284,19 +305,17 @@ class FlowSolver(ComponentBase):
                     "residual": self._last_residual.copy(),
                     **{f"in:{k}": np.array(v, copy=True) for k, v in self._inputs.items()}},
             extra={"last_dt": self._last_dt},
-        ).copy()
+        )
 
     def set_state(self, state: ComponentState) -> None:
         if state.component != self.name:
             raise InputError(f"flow.set_state: state belongs to '{state.component}'")
-        st = state.copy()
-        if st.fields["p"].shape != self._p.shape:
+        f = state.fields
+        if f["p"].shape != self._p.shape:
             raise InputError("flow.set_state: state is for another mesh")
-        for k, v in st.fields.items():
-            if k.startswith("in:"):
-                self.set(k[3:], v)
-        self._p = st.fields["p"]
-        self._sigma_ref = st.fields["sigma_ref"]
-        self._last_residual = st.fields["residual"]
-        self._last_dt = float(st.extra["last_dt"])
-        self._time = st.time
+        self._restore_inputs(f)
+        self._p = f["p"].copy()
+        self._sigma_ref = f["sigma_ref"].copy()
+        self._last_residual = f["residual"].copy()
+        self._last_dt = float(state.extra["last_dt"])
+        self._time = float(state.time)

@@ -32,10 +32,11 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
 
-from ..fem import CellwiseMatrix, Factorization, cellwise_vector_operator
+from ..fem import CellwiseMatrix, Factorization, cell_average_operator, cellwise_vector_operator
 from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
 from ..materials import PoroMaterial
 from ..mesh import Domain
+from ..timing import PhaseTimer
 from . import forms
 from .params import Fixed, MechanicsParams, RigidPlate, Roller, Traction
 
@@ -99,6 +100,7 @@ class MechanicsSolver(ComponentBase):
 
     name = "mechanics"
     _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
+    _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate"})
 
     def __init__(self, domain: Domain, material: PoroMaterial, params: MechanicsParams) -> None:
         if material.n_cells != domain.n_cells:
@@ -106,6 +108,12 @@ class MechanicsSolver(ComponentBase):
         self.domain, self.material, self.params = domain, material, params
         self._plates = [bc for bc in params.boundary_conditions if isinstance(bc, RigidPlate)]
         super().__init__(domain.n_nodes, domain.n_cells)
+        self.timer = PhaseTimer()
+        with self.timer("assembly"):
+            self._assemble_operators()
+
+    def _assemble_operators(self) -> None:
+        domain, material, params = self.domain, self.material, self.params
         mesh = domain.mesh
         elem = ElementTriP1() if params.element == "P1" else ElementTriP2()
         order = 0 if params.element == "P1" else 2
@@ -122,6 +130,7 @@ class MechanicsSolver(ComponentBase):
             for i, j in ((0, 0), (1, 1), (0, 1))
         )
         self._Dvol = (self._Dxx + self._Dyy).tocsr()
+        self._Pbar = cell_average_operator(mesh)
         s0 = np.asarray(params.insitu_stress, dtype=float)
         self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
         self._build_constraints()
@@ -261,18 +270,32 @@ class MechanicsSolver(ComponentBase):
     # -- solving ---------------------------------------------------------------------
     def _ensure_factor(self) -> None:
         if self._factor is None or self._dirty:
-            K = self._stiffness()
-            self._Kred = (self._Tt @ K @ self._T).tocsc()
-            self._K = K
-            self._factor = Factorization(self._Kred, spd=True)
+            with self.timer("assembly"):
+                K = self._stiffness()
+                self._Kred = (self._Tt @ K @ self._T).tocsc()
+                self._K = K
+            with self.timer("factorization"):
+                self._factor = Factorization(self._Kred, spd=True)
             self.n_factorizations += 1
             self._dirty = False
 
+    def _rhs_parts(self) -> None:
+        """Reduced load vector and Biot operator, rebuilt only when their inputs change."""
+        key = (self.n_factorizations, *self._versions(
+            "biot_alpha", "stiffness_factor", "undrained_stabilisation", "volumetric_strain_iterate"))
+        if key != getattr(self, "_rhs_key", None):
+            self._TtB = (self._Tt @ self._coupling()).tocsr()
+            self._rhs0 = self._Tt @ (self._external_load() - self._K @ self._u_D) + self._plate_rhs()
+            self._rhs_key = key
+
     def _solve(self) -> None:
         self._ensure_factor()
-        f = self._external_load() + self._coupling() @ self._inputs["pressure"]
-        rhs = self._Tt @ (f - self._K @ self._u_D) + self._plate_rhs()
-        u = self._T @ self._factor.solve(rhs) + self._u_D
+        with self.timer("rhs"):
+            self._rhs_parts()
+            rhs = self._rhs0 + self._TtB @ self._inputs["pressure"]
+        with self.timer("solve"):
+            x = self._factor.solve(rhs)
+        u = self._T @ x + self._u_D
         if not np.all(np.isfinite(u)):
             raise FloatingPointError("mechanics: non-finite displacement (singular system?)")
         self._u = u
@@ -321,7 +344,8 @@ class MechanicsSolver(ComponentBase):
         return s0_mean + rho * self.material.K_b * (self._Dvol @ u) - self._inputs["biot_alpha"] * p_bar
 
     def p_cell_mean(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.asarray(p)[self.domain.mesh.t].mean(axis=0)
+        """Cell mean of a nodal P1 field."""
+        return self._Pbar @ np.asarray(p, dtype=float)
 
     @property
     def volumetric_strain_operator(self) -> sp.csr_matrix:
@@ -330,20 +354,18 @@ class MechanicsSolver(ComponentBase):
 
     # -- state -----------------------------------------------------------------------
     def get_state(self) -> ComponentState:
+        # ComponentState holds the only references to these fresh copies
         return ComponentState(
             component=self.name,
             time=self._time,
             fields={"u": self._u.copy(), **{f"in:{k}": v.copy() for k, v in self._inputs.items()}},
-        ).copy()
+        )
 
     def set_state(self, state: ComponentState) -> None:
         if state.component != self.name:
             raise InputError(f"mechanics.set_state: state belongs to '{state.component}'")
-        st = state.copy()
-        if st.fields["u"].shape != self._u.shape:
+        if state.fields["u"].shape != self._u.shape:
             raise InputError("mechanics.set_state: state is for another mesh")
-        self._u = st.fields["u"]
-        for k, v in st.fields.items():
-            if k.startswith("in:"):
-                self.set(k[3:], v)
-        self._time = st.time
+        self._u = state.fields["u"].copy()
+        self._restore_inputs(state.fields)
+        self._time = float(state.time)
