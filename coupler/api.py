@@ -32,6 +32,7 @@ from components.materials import PoroMaterial
 from components.mechanics import MechanicsParams, MechanicsSolver
 from components.mesh import Domain
 
+from .adaptive import AdaptiveSettings, AdaptiveStepper, StepLog
 from .fixed_stress import SplitCoupler
 from .monolithic import MonolithicCoupler
 from .schedule import WellSchedule
@@ -82,9 +83,9 @@ class Simulation:
         return cls(domain=domain, material=material, mechanics=m, flow=f, coupler=c,
                    schedule=schedule or WellSchedule(), time=start_time)
 
-    def step(self, dt: float) -> StepReport:
+    def step(self, dt: float, *, rel_tol: float | None = None) -> StepReport:
         """One coupled step of size ``dt``; the well pressure is p̄(t + dt)."""
-        r = self.coupler.step(self.time, dt, well_pressure=self.schedule(self.time + dt))
+        r = self.coupler.step(self.time, dt, well_pressure=self.schedule(self.time + dt), rel_tol=rel_tol)
         self.time = r.time
         self.reports.append(r)
         return r
@@ -129,6 +130,12 @@ class Simulation:
                     hit = True
             if not hit:
                 raise KeyError(f"no cell input '{name}'")
+
+    def run_adaptive(self, t_end: float, settings: AdaptiveSettings, *, dt0: float,
+                     on_step: Callable[[Simulation, StepReport], bool | None] | None = None,
+                     report_times: Sequence[float] = ()) -> StepLog:
+        """Error-controlled steps to ``t_end`` through ``report_times`` (see :mod:`coupler.adaptive`)."""
+        return AdaptiveStepper(self, settings, dt0).run(t_end, on_step=on_step, report_times=report_times)
 
     @property
     def iterations(self) -> list[int]:

@@ -80,9 +80,15 @@ class SplitCoupler:
         self.flow.setup(start_time)
 
     # -- one step ---------------------------------------------------------------------
-    def step(self, t: float, dt: float, well_pressure: float | None = None) -> StepReport:
-        """Advance both components from ``t`` to ``t + dt``; raise if not converged."""
+    def step(self, t: float, dt: float, well_pressure: float | None = None,
+             rel_tol: float | None = None) -> StepReport:
+        """Advance both components from ``t`` to ``t + dt``; raise if not converged.
+
+        ``rel_tol`` overrides the settings' relative tolerance for this step (the adaptive
+        stepper ties it to the time error).
+        """
         s = self.settings
+        self._rel_tol = s.rel_tol if rel_tol is None else float(rel_tol)
         saved = (self.flow.get_state(), self.mechanics.get_state())
         x = self._start_vector()
         self.acc.start_step()
@@ -189,8 +195,9 @@ class SplitCoupler:
 
     def _converged(self, r: IterationResidual) -> bool:
         s = self.settings
-        ok_p = r.pressure_rel <= s.rel_tol or r.pressure_rms <= s.abs_tol_pressure
-        ok_s = r.stress_rel <= s.rel_tol or r.stress_rms <= s.abs_tol_stress
+        rel = getattr(self, "_rel_tol", s.rel_tol)
+        ok_p = r.pressure_rel <= rel or r.pressure_rms <= s.abs_tol_pressure
+        ok_s = r.stress_rel <= rel or r.stress_rms <= s.abs_tol_stress
         return ok_p and ok_s
 
     def _check_divergence(self, history: list[IterationResidual], t: float, dt: float) -> None:

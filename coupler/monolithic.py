@@ -84,8 +84,9 @@ class MonolithicCoupler:
         self._key = key
         self.n_factorizations += 1
 
-    def step(self, t: float, dt: float, well_pressure: float | None = None) -> StepReport:
-        """Advance from ``t`` to ``t + dt`` with one block solve."""
+    def step(self, t: float, dt: float, well_pressure: float | None = None,
+             rel_tol: float | None = None) -> StepReport:
+        """Advance from ``t`` to ``t + dt`` with one block solve (``rel_tol`` is unused)."""
         m, f = self.mechanics, self.flow
         if well_pressure is not None:
             f.set("well_pressure", well_pressure)
