@@ -12,7 +12,6 @@ from components.mesh import rectangle
 from coupler import CouplingSettings, Simulation, WellSchedule
 from coupler.adaptive import AdaptiveSettings
 
-
 H = 3600.0
 
 
