@@ -88,7 +88,7 @@ def _run_target(args: argparse.Namespace) -> tuple[Scene, Path, bool]:
             raise SceneError([Issue("--set", args.set or args.probe, "overrides need the SCENE file")])
         return resume_scene(out), Path(out), True
     scene = _scene(args)
-    out = Path(resume_dir or args.out or Path("runs") / (scene.name or "scene"))
+    out = Path(resume_dir or args.out or Path("out") / (scene.name or "scene"))
     return scene, out, bool(args.resume)
 
 
@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "figures and checkpoints to the output directory.")
     r.add_argument("scene", nargs="?", metavar="SCENE", help="scene TOML file (optional with --resume DIR)")
     _add_overrides(r)
-    r.add_argument("--out", metavar="DIR", help="output directory (default: runs/<scene name>)")
+    r.add_argument("--out", metavar="DIR", help="output directory (default: out/<scene name>)")
     r.add_argument("--resume", nargs="?", const=True, default=False, metavar="DIR",
                    help="continue a killed run from its last checkpoint (in --out, or in DIR)")
     r.set_defaults(func=_cmd_run)
