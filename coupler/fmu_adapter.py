@@ -1,0 +1,435 @@
+"""The component interface over exported tdfrac FMUs, through fmpy's low-level API.
+
+:class:`FmuComponent` implements :class:`components.interface.Component` for an FMU written
+by :func:`fmu.export.export_fmu` (FMI 2 or FMI 3), so :class:`coupler.SplitCoupler`, the
+:class:`coupler.Simulation` driver and a topology controller that sets damage inputs
+between steps run unchanged on FMUs:
+
+* **transfers** go through persistent numpy buffers and value-reference arrays, handed to
+  ``fmi2GetReal``/``fmi2SetReal`` (``fmi3GetFloat64``/``fmi3SetFloat64``) as ctypes
+  pointers — no Python lists on the master side;
+* **rollback**: ``get_state`` takes an FMU state (``fmi2GetFMUstate``) and serialises it, so
+  the returned :class:`~components.interface.ComponentState` is a self-contained deep copy
+  that can be pickled or restored in another process; ``set_state`` restores it with
+  ``fmi2SetFMUstate``. The live FMU-state handles of the last few snapshots are kept, so
+  rolling back repeatedly to the start of a step does not deserialise;
+* inputs are validated like the in-process components (shape, finiteness, bounds) and
+  raise :class:`~components.interface.InputError` before reaching the FMU.
+
+The FMU runs inside this Python process (pythonfmu shares the host interpreter), so the
+interpreter needs tdfrac's dependencies; the FMU checks at instantiation that the tdfrac
+code it finds is the code it was exported with.
+
+Examples
+--------
+Typical use, after ``tdfrac export-fmu SCENE --all --out fmus``::
+
+    mech, flow = open_fmu_pair("fmus")
+    sim = fmu_simulation(mech, flow, CouplingSettings(), initial_pressure=p0)
+    sim.run(dt=1.0, n_steps=10)
+"""
+
+from __future__ import annotations
+
+import collections
+import contextlib
+import ctypes
+import shutil
+import uuid
+import weakref
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from xml.etree import ElementTree as ET
+
+import numpy as np
+from numpy.typing import NDArray
+
+from components.interface import Causality, ComponentState, InputError, Location, Variable
+from fmu.bundle import DATA_DIR, SPEC_FILE, load_build_info
+from fmu.naming import fmi_fields, variable_from_dict
+from fmu.spec import ComponentSpec
+
+__all__ = ["FmuComponent", "FmuError", "fmu_simulation", "open_fmu_pair"]
+
+
+class FmuError(RuntimeError):
+    """An FMI call failed; the message carries the FMU's recent log lines."""
+
+
+@dataclass
+class _Transfer:
+    """Persistent buffer and value references of one component variable."""
+
+    vrs: NDArray[np.uint32]
+    buf: NDArray[np.float64]
+    ncomp: int
+    size: int
+    shape: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        self.vr_ptr = self.vrs.ctypes.data_as(ctypes.POINTER(ctypes.c_uint32))
+        self.buf_ptr = self.buf.ctypes.data_as(ctypes.POINTER(ctypes.c_double))
+
+    def load(self, arr: NDArray[np.float64]) -> None:
+        """Copy a component-shaped array into the FMI-ordered buffer (column after column)."""
+        if self.ncomp == 1:
+            self.buf[:] = arr.reshape(-1)
+        else:
+            self.buf.reshape(self.ncomp, self.size)[:] = arr.reshape(self.size, self.ncomp).T
+
+    def value(self) -> NDArray[np.float64]:
+        """A component-shaped copy of the buffer."""
+        if self.ncomp == 1:
+            return self.buf.reshape(self.shape).copy()
+        return self.buf.reshape(self.ncomp, self.size).T.reshape(self.shape).copy()
+
+
+class FmuComponent:
+    """A tdfrac FMU (FMI 2 or 3) behind the :class:`~components.interface.Component` interface.
+
+    Parameters
+    ----------
+    path
+        The ``.fmu`` file.
+    instance_name
+        FMI instance name (default: the component name).
+    logging_on
+        Ask the FMU for debug logging (messages are kept and shown on errors).
+    keep_states
+        Number of live FMU-state handles kept for fast rollback.
+    """
+
+    def __init__(self, path: str | Path, *, instance_name: str | None = None, logging_on: bool = False,
+                 keep_states: int = 4) -> None:
+        from fmpy import extract, read_model_description
+
+        self.path = Path(path)
+        self._unzip = Path(extract(str(self.path)))
+        self._cleanup = weakref.finalize(self, shutil.rmtree, self._unzip, True)
+        self._fmu: Any = None
+        self._log: collections.deque[str] = collections.deque(maxlen=40)
+        self._states: collections.OrderedDict[str, Any] = collections.OrderedDict()
+        self._keep = max(1, int(keep_states))
+        try:
+            md = read_model_description(str(self._unzip), validate=False)
+            info = load_build_info(self._unzip / "resources")
+            self.name: str = info["component"]
+            self.fmi_version = int(str(md.fmiVersion).split(".")[0])
+            self.mesh_sha256: str = info["mesh_sha256"]
+            self._n_nodes, self._n_cells = int(info["n_nodes"]), int(info["n_cells"])
+            self._vars = {d["name"]: variable_from_dict(d) for d in info["variables"]}
+            self._vr = {v.name: v.valueReference for v in md.modelVariables}
+            self._transfers = self._make_transfers()
+            self._instantiate(md, instance_name or self.name, logging_on)
+        except BaseException:
+            self.close()
+            raise
+        self._time = 0.0
+        self._is_setup = False
+
+    # -- construction -------------------------------------------------------------------
+    def _make_transfers(self) -> dict[str, _Transfer]:
+        out = {}
+        fields = fmi_fields(self._vars.values(), self._n_nodes, self._n_cells)
+        for var in self._vars.values():
+            mine = [f for f in fields if f.variable == var.name]
+            size = mine[0].size
+            if self.fmi_version == 2:
+                vrs = np.concatenate([self._block_vrs(f.scalar_names()) for f in mine])
+            else:
+                vrs = np.asarray([self._vr[f.name] for f in mine], dtype=np.int64)
+            shape = _shape(var, self._n_nodes, self._n_cells)
+            out[var.name] = _Transfer(vrs=vrs.astype(np.uint32), buf=np.zeros(size * var.ncomp),
+                                      ncomp=var.ncomp, size=size, shape=shape)
+        return out
+
+    def _block_vrs(self, names: list[str]) -> NDArray[np.int64]:
+        first = self._vr[names[0]]
+        vrs = first + np.arange(len(names), dtype=np.int64)
+        if self._vr[names[-1]] != vrs[-1]:  # not one contiguous block: look every name up
+            vrs = np.asarray([self._vr[n] for n in names], dtype=np.int64)
+        return vrs
+
+    def _instantiate(self, md: Any, instance_name: str, logging_on: bool) -> None:
+        if self.fmi_version == 2:
+            from fmpy import calloc, free
+            from fmpy.fmi2 import (
+                FMU2Slave,
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+            )
+            from fmpy.logging import addLoggerProxy
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = fmi2CallbackLoggerTYPE(self._log2)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            addLoggerProxy(ctypes.byref(cb))
+            self._callbacks = cb  # keep alive
+            fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self._unzip),
+                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+            self._fmu = fmu
+            self._call(fmu.instantiate, callbacks=cb, loggingOn=logging_on)
+            self._raw_get, self._raw_set = fmu.fmi2GetReal, fmu.fmi2SetReal
+        else:
+            from fmpy.fmi3 import FMU3Slave
+
+            fmu = FMU3Slave(guid=md.guid, unzipDirectory=str(self._unzip),
+                            modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
+            self._fmu = fmu
+            self._call(fmu.instantiate, loggingOn=logging_on, logMessage=self._log3)
+            self._raw_get, self._raw_set = fmu.fmi3GetFloat64, fmu.fmi3SetFloat64
+        self._instantiated = True
+        self._check_identity()
+
+    def _log2(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+        self._log.append(f"[{status}] {_s(category)}: {_s(message)}")
+
+    def _log3(self, env: Any, status: int, category: bytes, message: bytes) -> None:
+        self._log.append(f"[{status}] {_s(category)}: {_s(message)}")
+
+    def _check_identity(self) -> None:
+        vr = [self._vr["n_nodes"], self._vr["n_cells"]]
+        ints = self._fmu.getInteger(vr) if self.fmi_version == 2 else self._fmu.getInt32(vr)
+        sha = _s(self._fmu.getString([self._vr["mesh_sha256"]])[0])
+        if (list(ints), sha) != ([self._n_nodes, self._n_cells], self.mesh_sha256):
+            raise FmuError(f"{self.path}: FMU reports n_nodes, n_cells = {list(ints)}, mesh {sha[:12]}; "
+                           f"its build info says {self._n_nodes}, {self._n_cells}, {self.mesh_sha256[:12]}")
+
+    def _call(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except Exception as e:
+            log = "\n  ".join(self._log) or "(no log messages; pass logging_on=True for more)"
+            raise FmuError(f"{self.path.name} ({getattr(self, 'name', '?')}): {e}\n  FMU log:\n  {log}") from e
+
+    # -- Component protocol: declarations ------------------------------------------------
+    @property
+    def variables(self) -> Mapping[str, Variable]:
+        return dict(self._vars)
+
+    @property
+    def time(self) -> float:
+        return self._time
+
+    @property
+    def n_nodes(self) -> int:
+        return self._n_nodes
+
+    @property
+    def n_cells(self) -> int:
+        return self._n_cells
+
+    @property
+    def spec(self) -> ComponentSpec:
+        """The component spec bundled in the FMU (mesh, material, parameters)."""
+        return ComponentSpec.load(self._unzip / "resources" / DATA_DIR / SPEC_FILE)
+
+    # -- data exchange ---------------------------------------------------------------------
+    def set(self, name: str, values: Any) -> None:
+        """Validate like the in-process components, then one bulk FMI set."""
+        var = self._vars.get(name)
+        if var is None or var.causality is Causality.OUTPUT:
+            allowed = sorted(k for k, v in self._vars.items() if v.causality is not Causality.OUTPUT)
+            raise InputError(f"{self.name}: '{name}' is not an input; inputs are {allowed}")
+        tr = self._transfers[name]
+        arr = _validated(self.name, var, tr.shape, values)
+        tr.load(arr)
+        self._call(self._raw_set, self._fmu.component, tr.vr_ptr, tr.vrs.size, tr.buf_ptr,
+                   *(() if self.fmi_version == 2 else (tr.buf.size,)))
+
+    def get(self, name: str) -> NDArray[np.float64]:
+        """One bulk FMI get into the persistent buffer; returns a copy."""
+        tr = self._transfers.get(name)
+        if tr is None:
+            raise InputError(f"{self.name}: unknown variable '{name}'; known {sorted(self._vars)}")
+        self._call(self._raw_get, self._fmu.component, tr.vr_ptr, tr.vrs.size, tr.buf_ptr,
+                   *(() if self.fmi_version == 2 else (tr.buf.size,)))
+        return tr.value()
+
+    # -- stepping --------------------------------------------------------------------------------
+    def setup(self, start_time: float = 0.0) -> None:
+        """FMI initialisation: setupExperiment (FMI 2) or the ``start_time`` parameter (FMI 3)."""
+        fmu = self._fmu
+        if self.fmi_version == 2:
+            self._call(fmu.setupExperiment, startTime=float(start_time))
+            self._call(fmu.enterInitializationMode)
+        else:
+            self._call(fmu.setFloat64, [self._vr["start_time"]], [float(start_time)])
+            self._call(fmu.enterInitializationMode, startTime=float(start_time))
+        self._call(fmu.exitInitializationMode)
+        self._time = float(start_time)
+        self._is_setup = True
+
+    def do_step(self, t: float, dt: float) -> None:
+        if not self._is_setup:
+            raise RuntimeError(f"{self.name}: call setup() before do_step()")
+        if not (np.isfinite(dt) and dt > 0):
+            raise InputError(f"{self.name}: dt must be finite and > 0, got {dt!r}")
+        if abs(t - self._time) > 1e-9 * max(1.0, abs(self._time), abs(dt)):
+            raise InputError(f"{self.name}: do_step(t={t!r}) but component is at t={self._time!r}")
+        if self.fmi_version == 2:
+            self._call(self._fmu.doStep, t, dt, noSetFMUStatePriorToCurrentPoint=False)
+        else:
+            _, terminate, _, _ = self._call(self._fmu.doStep, t, dt, noSetFMUStatePriorToCurrentPoint=False)
+            if terminate:
+                raise FmuError(f"{self.name}: FMU asked to terminate at t = {t!r}")
+        self._time = t + dt
+
+    # -- state ------------------------------------------------------------------------------------
+    def get_state(self) -> ComponentState:
+        """Serialised FMU state wrapped in a ComponentState (a deep copy, picklable)."""
+        handle = self._call(self._fmu.getFMUState)
+        data = self._call(self._fmu.serializeFMUState, handle)
+        token = uuid.uuid4().hex
+        self._remember(token, handle)
+        return ComponentState(
+            component=self.name, time=self._time,
+            fields={"fmu_state": np.frombuffer(data, dtype=np.uint8).copy()},
+            extra={"fmi_version": self.fmi_version, "mesh_sha256": self.mesh_sha256, "token": token},
+        )
+
+    def set_state(self, state: ComponentState) -> None:
+        """Restore a state from :meth:`get_state` (of this or another instance/process)."""
+        if state.component != self.name:
+            raise InputError(f"{self.name}.set_state: state belongs to '{state.component}'")
+        extra = dict(state.extra)
+        if "fmu_state" not in state.fields:
+            raise InputError(f"{self.name}.set_state: not an FMU state (fields {sorted(state.fields)})")
+        if extra.get("mesh_sha256") != self.mesh_sha256 or extra.get("fmi_version") != self.fmi_version:
+            raise InputError(f"{self.name}.set_state: state is for another mesh or FMI version")
+        token = str(extra.get("token", ""))
+        handle = self._states.get(token)
+        if handle is None:
+            data = np.ascontiguousarray(state.fields["fmu_state"], dtype=np.uint8).tobytes()
+            deser = self._fmu.deSerializeFMUstate if self.fmi_version == 2 else self._fmu.deserializeFMUState
+            handle = self._call(deser, data)
+            self._remember(token or uuid.uuid4().hex, handle)
+        else:
+            self._states.move_to_end(token)
+        self._call(self._fmu.setFMUState, handle)
+        self._time = float(state.time)
+
+    def _remember(self, token: str, handle: Any) -> None:
+        self._states[token] = handle
+        while len(self._states) > self._keep:
+            _, old = self._states.popitem(last=False)
+            self._call(self._fmu.freeFMUState, old)
+
+    # -- life cycle -------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Free FMU states and the instance, unload the library, delete the unzipped files."""
+        fmu, self._fmu = self._fmu, None
+        if fmu is not None and getattr(self, "_instantiated", False):
+            for handle in self._states.values():
+                with contextlib.suppress(Exception):  # best effort while closing
+                    fmu.freeFMUState(handle)
+            self._states.clear()
+            try:
+                if getattr(self, "_is_setup", False):
+                    fmu.terminate()
+            finally:
+                fmu.freeInstance()
+        self._cleanup()
+
+    def __enter__(self) -> FmuComponent:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return (f"FmuComponent({self.path.name!r}, {self.name}, FMI {self.fmi_version}, "
+                f"{self._n_nodes} nodes, {self._n_cells} cells)")
+
+
+# -- helpers ------------------------------------------------------------------------------------
+def _s(b: Any) -> str:
+    return b.decode("utf-8", "replace") if isinstance(b, bytes) else str(b)
+
+
+def _shape(var: Variable, n_nodes: int, n_cells: int) -> tuple[int, ...]:
+    if var.location is Location.GLOBAL:
+        return () if var.ncomp == 1 else (var.ncomp,)
+    n = n_nodes if var.location is Location.NODE else n_cells
+    return (n,) if var.ncomp == 1 else (n, var.ncomp)
+
+
+def _validated(owner: str, var: Variable, shape: tuple[int, ...], values: Any) -> NDArray[np.float64]:
+    """The checks of :meth:`components.interface.ComponentBase.set`, same messages."""
+    arr = np.asarray(values, dtype=float)
+    if arr.shape != shape:
+        if arr.size == 1:
+            arr = np.full(shape, float(arr.reshape(-1)[0]))
+        else:
+            raise InputError(f"{owner}.{var.name}: expected shape {shape} ({var.location.value}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.flatnonzero(~np.isfinite(arr.reshape(-1)))[0])
+        raise InputError(f"{owner}.{var.name}: non-finite value at index {bad}")
+    if var.lower is not None:
+        viol = arr <= var.lower if var.strict_lower else arr < var.lower
+        if np.any(viol):
+            i = int(np.flatnonzero(viol.reshape(-1))[0])
+            op = ">" if var.strict_lower else ">="
+            raise InputError(f"{owner}.{var.name}: value {arr.reshape(-1)[i]!r} at index {i} "
+                             f"violates {var.name} {op} {var.lower}")
+    return arr
+
+
+def _fmu_files(directory: Path) -> dict[str, Path]:
+    ssd = directory / "SystemStructure.ssd"
+    if ssd.exists():
+        ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
+        found = {c.get("name"): directory / c.get("source", "")
+                 for c in ET.parse(ssd).getroot().findall(".//ssd:Component", ns)}
+        if {"mechanics", "flow"} <= set(found):
+            return {k: found[k] for k in ("mechanics", "flow")}
+    return {"mechanics": directory / "mechanics.fmu", "flow": directory / "flow.fmu"}
+
+
+def open_fmu_pair(directory: str | Path, **kwargs: Any) -> tuple[FmuComponent, FmuComponent]:
+    """Load ``mechanics`` and ``flow`` FMUs from an export folder and check they share a mesh.
+
+    The folder is the ``--out`` of ``tdfrac export-fmu --all`` (FMUs located through
+    ``SystemStructure.ssd``) or any folder holding ``mechanics.fmu`` and ``flow.fmu``.
+    """
+    files = _fmu_files(Path(directory))
+    missing = [str(p) for p in files.values() if not p.exists()]
+    if missing:
+        raise FileNotFoundError(f"FMU folder {directory}: missing {', '.join(missing)}")
+    mech = FmuComponent(files["mechanics"], **kwargs)
+    try:
+        flow = FmuComponent(files["flow"], **kwargs)
+    except BaseException:
+        mech.close()
+        raise
+    problems = [f"{a.path.name} is '{a.name}', expected '{k}'" for k, a in (("mechanics", mech), ("flow", flow))
+                if a.name != k]
+    if mech.mesh_sha256 != flow.mesh_sha256:
+        problems.append(f"meshes differ ({mech.mesh_sha256[:12]} vs {flow.mesh_sha256[:12]})")
+    if problems:
+        mech.close()
+        flow.close()
+        raise FmuError(f"FMU folder {directory}: " + "; ".join(problems))
+    return mech, flow
+
+
+def fmu_simulation(mechanics: FmuComponent, flow: FmuComponent, coupling: Any = None, *,
+                   schedule: Any = None, initial_pressure: NDArray[np.float64] | float = 0.0,
+                   start_time: float = 0.0) -> Any:
+    """A :class:`coupler.Simulation` over two FMUs, initialised like :meth:`Simulation.build`."""
+    from .api import Simulation, make_coupler
+    from .schedule import WellSchedule
+    from .settings import CouplingSettings
+
+    spec = mechanics.spec
+    coupling = coupling or CouplingSettings()
+    flow.set("initial_pressure", initial_pressure)
+    c = make_coupler(mechanics, flow, coupling, spec.material)
+    c.initialize(start_time)
+    return Simulation(domain=spec.domain, material=spec.material, mechanics=mechanics, flow=flow, coupler=c,
+                      schedule=schedule or WellSchedule(), time=start_time)
