@@ -1,0 +1,274 @@
+r"""Crack-tip mesh refinement and field transfer (seed Algorithm 1, line 6).
+
+Before each nucleation the controller asks :func:`refine_around` to refine the cells within
+``radius`` (default 4d) of the cells about to be nucleated (the active crack tips) until
+their longest edge is ≤ ``size`` (default d/4, d the inclusion diameter, so a ball of
+diameter d spans about four cells), whenever a coarser cell lies within ``trigger``
+(default 1.5d) of them. Refinement is scikit-fem's conforming red-green-blue ``refined(marked)``,
+so the new mesh is *nested*: every new cell lies inside one old cell (its parent) and every
+new vertex is an old vertex or lies on an old edge. Transfers are therefore exact:
+
+* cell data (damage, material, per-cell in-situ stress, named regions): copied from the parent;
+* nodal pressure: P1 interpolation (exact on nested meshes);
+* named boundaries: a new boundary facet belongs to the named boundary of the old facet
+  that contains it;
+* the mechanics displacement is not transferred: the quasi-static mechanics is re-solved
+  on the new mesh at frozen pressure (which is what Algorithm 1 line 7 does anyway).
+
+Only cells near the tips are refined, so the number of cells grows with the crack length,
+not with the domain area; the controller records ``(time, cells, damaged length)`` in
+``mesh_history``.
+
+A refinement builds new components, hence a **new simulation object**: the controller
+stores it in ``controller.simulation``. This needs in-process components
+(:class:`components.mechanics.MechanicsSolver`, :class:`components.flow.FlowSolver`).
+
+Fixed meshes (FMUs)
+-------------------
+An FMU's mesh is fixed at export. There the controller runs with
+``refinement.enabled = false`` on a mesh that the scene pre-refines along a band around
+the expected crack path (``mesh.zones``); damage can only follow that band at its
+resolution, and outside it nucleation happens at the coarse resolution (|ω^β| is then one
+coarse cell, larger than πd²/4). This limitation is documented in docs/topology.md.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+from skfem import MeshTri
+
+from components.materials import PoroMaterial
+from components.mesh import Domain
+
+__all__ = [
+    "RefinementResult",
+    "interpolate_p1",
+    "locate_points",
+    "rebuild_simulation",
+    "refine_around",
+    "refine_mesh_near",
+    "transfer_domain",
+]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RefinementResult:
+    """A refined simulation and the parent of every new cell."""
+
+    simulation: Any
+    parent: NDArray[np.int64]
+
+
+def _centroids(mesh: MeshTri) -> Array:
+    return mesh.p[:, mesh.t].mean(axis=1).T
+
+
+def _h(mesh: MeshTri) -> Array:
+    p, t = mesh.p, mesh.t
+    e = [np.linalg.norm(p[:, t[i]] - p[:, t[(i + 1) % 3]], axis=0) for i in range(3)]
+    return np.max(e, axis=0)
+
+
+def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float,
+                     max_cells: int = 2_000_000, max_passes: int = 40) -> MeshTri:
+    """Refine cells with centroid within ``radius`` of any of ``points`` to edge ≤ ``size``.
+
+    Examples
+    --------
+    >>> m = MeshTri.init_tensor(np.linspace(0, 1, 5), np.linspace(0, 1, 5))
+    >>> r = refine_mesh_near(m, np.array([[0.5, 0.5]]), radius=0.2, size=0.1)
+    >>> bool(r.t.shape[1] > m.t.shape[1]), bool(_h(r).min() <= 0.1)
+    (True, True)
+    """
+    pts = np.atleast_2d(np.asarray(points, dtype=float))
+    if pts.size == 0:
+        return mesh
+    tree = cKDTree(pts)
+    for _ in range(max_passes):
+        dist, _ = tree.query(_centroids(mesh), k=1)
+        marked = (dist <= radius) & (_h(mesh) > size * (1 + 1e-9))
+        if not marked.any() or mesh.t.shape[1] >= max_cells:
+            break
+        mesh = mesh.refined(np.flatnonzero(marked))
+    return mesh
+
+
+def transfer_domain(old: Domain, mesh: MeshTri) -> tuple[Domain, NDArray[np.int64]]:
+    """Named regions and boundaries of ``old`` on the nested refined ``mesh``; the parent map.
+
+    Examples
+    --------
+    >>> from components.mesh import rectangle
+    >>> d = rectangle(1.0, 1.0, 0.5)
+    >>> new, parent = transfer_domain(d, d.mesh.refined())
+    >>> new.n_cells, sorted(new.boundaries), new.boundaries["left"].size
+    (32, ['bottom', 'left', 'right', 'top'], 4)
+    """
+    parent, _ = locate_points(old.mesh, _centroids(mesh).T)
+    if np.any(parent < 0):
+        raise RuntimeError("transfer_domain: a new cell lies outside the old mesh (not nested?)")
+    regions = {k: np.flatnonzero(np.isin(parent, v)).astype(np.int64) for k, v in old.regions.items()}
+    boundaries: dict[str, NDArray[np.int64]] = {}
+    nbf = mesh.boundary_facets()
+    mid = mesh.p[:, mesh.facets[:, nbf]].mean(axis=1)  # (2, nb)
+    owner = parent[mesh.f2t[0, nbf]]
+    cand = old.mesh.t2f[:, owner]  # (3, nb) old facets of the parent cell
+    op = old.mesh.p
+    for name, facets in old.boundaries.items():
+        in_b = np.zeros(old.mesh.facets.shape[1], dtype=bool)
+        in_b[facets] = True
+        hit = np.zeros(nbf.size, dtype=bool)
+        for i in range(3):
+            f = cand[i]
+            a, b = op[:, old.mesh.facets[0, f]], op[:, old.mesh.facets[1, f]]
+            ab = b - a
+            am = mid - a
+            cross = ab[0] * am[1] - ab[1] * am[0]
+            L = np.hypot(ab[0], ab[1])
+            t = (ab * am).sum(axis=0) / L**2
+            on = (np.abs(cross) <= 1e-9 * L**2) & (t >= -1e-9) & (t <= 1 + 1e-9)
+            hit |= in_b[f] & on
+        boundaries[name] = nbf[hit].astype(np.int64)
+    return Domain(mesh=mesh, boundaries=boundaries, regions=regions), parent
+
+
+def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray[np.int64], Array]:
+    """Cell containing each point (2, n) and its barycentric coordinates (n, 3).
+
+    A KD-tree over the cell centroids gives ``k`` candidate cells per point; the first
+    candidate with all barycentric coordinates ≥ −1e-10 wins (``-1`` if none does).
+
+    Examples
+    --------
+    >>> m = MeshTri()
+    >>> cell, lam = locate_points(m, np.array([[0.25], [0.5]]))
+    >>> bool(cell[0] >= 0), bool(np.allclose(lam.sum(axis=1), 1.0))
+    (True, True)
+    """
+    pts = np.asarray(points, dtype=float).T  # (n, 2)
+    n = pts.shape[0]
+    p, t = mesh.p, mesh.t
+    k = min(k, t.shape[1])
+    _, cand = cKDTree(_centroids(mesh)).query(pts, k=k)
+    cand = np.asarray(cand).reshape(n, k)
+    x0, x1, x2 = p[:, t[0]].T, p[:, t[1]].T, p[:, t[2]].T  # (nt, 2)
+    cell = -np.ones(n, dtype=np.int64)
+    lam = np.zeros((n, 3))
+    for j in range(k):
+        c = cand[:, j]
+        todo = cell < 0
+        if not todo.any():
+            break
+        a, b, d = x0[c], x1[c], x2[c]
+        v1, v2, w = b - a, d - a, pts - a
+        det = v1[:, 0] * v2[:, 1] - v1[:, 1] * v2[:, 0]
+        l1 = (w[:, 0] * v2[:, 1] - w[:, 1] * v2[:, 0]) / det
+        l2 = (v1[:, 0] * w[:, 1] - v1[:, 1] * w[:, 0]) / det
+        l0 = 1.0 - l1 - l2
+        ok = todo & (np.minimum(np.minimum(l0, l1), l2) >= -1e-10)
+        cell[ok] = c[ok]
+        lam[ok] = np.stack([l0, l1, l2], axis=1)[ok]
+    return cell, lam
+
+
+def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array) -> Array:
+    """P1 interpolation of nodal ``values`` of ``old_mesh`` at ``points`` (2, n).
+
+    Examples
+    --------
+    >>> m = MeshTri()
+    >>> float(interpolate_p1(m, m.p[0] + 2 * m.p[1], np.array([[0.25], [0.5]]))[0])
+    1.25
+    """
+    cell, lam = locate_points(old_mesh, points)
+    if np.any(cell < 0):
+        raise RuntimeError("interpolate_p1: a point lies outside the old mesh")
+    v = np.asarray(values, dtype=float)
+    return (lam * v[old_mesh.t[:, cell].T]).sum(axis=1)
+
+
+def _transfer_mech_params(params: Any, parent: NDArray[np.int64], n_old: int) -> Any:
+    s = np.asarray(params.insitu_stress, dtype=float)
+    if s.ndim == 2 and s.shape[0] == n_old:
+        return replace(params, insitu_stress=s[parent])
+    return params
+
+
+def rebuild_simulation(sim: Any, *, domain: Domain, material: PoroMaterial, parent: NDArray[np.int64],
+                       cell_inputs: dict[str, Array], pressure: Array, time: float) -> Any:
+    """The simulation ``sim`` rebuilt on ``domain`` with ``cell_inputs``, equilibrated at ``pressure``.
+
+    The mechanics is solved at setup with the frozen nodal ``pressure`` (on the new mesh);
+    the flow starts from the same pressure, with ``reference_mean_total_stress`` from that
+    mechanics solution (the coupler's ``initialize``). Raises NotImplementedError for
+    components that are not in-process solvers (FMUs: fixed mesh).
+    """
+    from components.flow import FlowSolver
+    from components.mechanics import MechanicsSolver
+
+    n_old = sim.domain.n_cells
+    if hasattr(sim, "rebuilt"):
+        params = _transfer_mech_params(sim.mechanics_params, parent, n_old)
+        return sim.rebuilt(domain=domain, material=material, mechanics_params=params,
+                           cell_inputs=cell_inputs, pressure=pressure, time=time)
+    if not (isinstance(sim.mechanics, MechanicsSolver) and isinstance(sim.flow, FlowSolver)):
+        raise NotImplementedError("rebuild_simulation needs in-process components (FMU meshes are fixed)")
+    from coupler.api import Simulation, make_coupler
+
+    mparams = replace(_transfer_mech_params(sim.mechanics.params, parent, n_old), equilibrate_at_start=True)
+    m = MechanicsSolver(domain, material, mparams)
+    f = FlowSolver(domain, material, sim.flow.params)
+    for k, v in cell_inputs.items():
+        for comp in (m, f):
+            if k in comp.variables:
+                comp.set(k, v)
+    f.set("initial_pressure", pressure)
+    coupler = make_coupler(m, f, sim.coupler.settings, material)
+    coupler.initialize(time)
+    return Simulation(domain=domain, material=material, mechanics=m, flow=f, coupler=coupler,
+                      schedule=sim.schedule, time=float(time), reports=list(sim.reports))
+
+
+def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult | None:
+    """Refine around the cells ``omega`` of ``controller.simulation``; None if nothing changed.
+
+    Nothing happens unless a cell coarser than the target size lies within the trigger
+    distance of ``omega``; then everything within the radius is refined.
+    """
+    s = controller.settings
+    rs = s.refinement
+    size = rs.size if rs.size is not None else s.diameter / 4.0
+    radius = rs.radius if rs.radius is not None else 4.0 * s.diameter
+    trigger = rs.trigger if rs.trigger is not None else 1.5 * s.diameter
+    sim = controller.simulation
+    dom = sim.domain
+    if not omega.any() or dom.n_cells >= rs.max_cells:
+        return None
+    pts = dom.centroids[omega]
+    dist, _ = cKDTree(pts).query(dom.centroids, k=1)
+    if not np.any((dist <= trigger) & (dom.h_cells() > size * (1 + 1e-9))):
+        return None
+    mesh = refine_mesh_near(dom.mesh, pts, radius=max(radius, trigger), size=size, max_cells=rs.max_cells)
+    if mesh.t.shape[1] == dom.n_cells:
+        return None
+    new_dom, parent = transfer_domain(dom, mesh)
+    material = sim.material.subset(parent)
+    damage = controller._damage[parent]
+    inputs = controller.cell_inputs(damage=damage, sim=_MaterialView(material))
+    p_src = sim.flow.get("pressure") if getattr(sim, "flow", None) is not None else sim.mechanics.get("pressure")
+    pressure = interpolate_p1(dom.mesh, p_src, mesh.p)
+    new_sim = rebuild_simulation(sim, domain=new_dom, material=material, parent=parent, cell_inputs=inputs,
+                                 pressure=pressure, time=sim.time)
+    return RefinementResult(simulation=new_sim, parent=parent)
+
+
+@dataclass(frozen=True)
+class _MaterialView:
+    material: PoroMaterial
