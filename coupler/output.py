@@ -3,6 +3,7 @@
 Layout of an output directory::
 
     summary.json          resolved scene, versions, timings, iterations, topology results
+    events.json           topology events (nucleations), when there are any
     probes.csv            time [s], then one column per probe (SI), one row per output time
     fields.pvd            ParaView collection of the VTU series (open this one)
     fields/step_NNNNNN.vtu  one mesh per output time: the mesh may change when the

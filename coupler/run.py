@@ -374,11 +374,14 @@ class _Runner:
             "coupling_iterations": list(self.book.iterations),
             **self._topology_summary(),
             "output_times_s": [row[0] for row in self.book.probe_rows],
-            "events": list(self.book.events),
+            "events": len(self.book.events),
             "resumed_from_step": self.resumed_from,
             "files": {"probes": "probes.csv", "fields": "fields.pvd" if self.scene.output.vtu else None,
+                      "events": "events.json" if self.book.events else None,
                       "figures": sorted(p.name for p in (self.out / "figures").glob("*.png"))},
         }
+        if self.book.events:
+            write_json(self.out / "events.json", {"events": list(self.book.events)})
         write_json(self.out / "summary.json", summary)
         return summary
 

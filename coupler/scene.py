@@ -917,7 +917,7 @@ class Output:
     every: int = param(Integer(ge=1), 1, "output every N steps (and always the last)")
     checkpoint_every: int = param(Integer(ge=0), 10, "checkpoint every N steps (0: never)")
     vtu: bool = param(Boolean(), True, "write the VTU series and fields.pvd")
-    figures: bool = param(Boolean(), True, "write figures/*.png at the end")
+    figures: bool = param(Boolean(), True, "write figures/*.png at the end (maps need vtu = true)")
     figure_times: tuple[float, ...] = param(QuantityList(Quantity("s", ge=0)), (), "map times [s]; default: end")
     probes: tuple[Probe, ...] = param(Named(Probe), ())
 

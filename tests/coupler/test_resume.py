@@ -38,6 +38,8 @@ def _same_outputs(a: Path, b: Path) -> None:
     sa, sb = (json.loads((d / "summary.json").read_text()) for d in (a, b))
     assert sa["coupling_iterations"] == sb["coupling_iterations"]
     assert sa["events"] == sb["events"]
+    if sa["events"]:
+        assert (a / "events.json").read_bytes() == (b / "events.json").read_bytes()
     if (a / "fields.pvd").exists():
         assert (a / "fields.pvd").read_bytes() == (b / "fields.pvd").read_bytes()
         last = sorted((a / "fields").glob("*.vtu"))[-1].name
@@ -179,7 +181,9 @@ def test_topology_results_reach_the_summary_and_the_damage_field(tmp_path: Path,
     assert s["critical_pressure_Pa"] == 1.5e6
     assert s["nucleation_time_s"] == pytest.approx(15.0)
     assert s["damaged_area_m2"] == pytest.approx(0.125)  # one triangle of the 0.5 m mesh
-    assert s["events"] == [{"time_s": 15.0, "cells": 1}]
+    assert s["events"] == 1
+    events = json.loads((tmp_path / "full" / "events.json").read_text())
+    assert events == {"events": [{"time_s": 15.0, "cells": 1}]}
     before = meshio.read(tmp_path / "full" / "fields" / "step_000002.vtu").cell_data["damage"][0]
     after = meshio.read(tmp_path / "full" / "fields" / "step_000003.vtu").cell_data["damage"][0]
     assert before.sum() == 0.0
