@@ -47,7 +47,8 @@ def _toml_value(v: Any) -> str:
     if isinstance(v, float):
         return "nan" if math.isnan(v) else ("inf" if v == math.inf else "-inf" if v == -math.inf else repr(v))
     if isinstance(v, int | str):
-        return json.dumps(v, ensure_ascii=False) if isinstance(v, str) else str(v)
+        # JSON string escapes are TOML escapes too; TOML also forbids a raw DEL
+        return json.dumps(v, ensure_ascii=False).replace("\x7f", "\\u007f") if isinstance(v, str) else str(v)
     if isinstance(v, list):
         return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     return "{" + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + "}"
@@ -63,6 +64,8 @@ TEXT = st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=6)
 
 def test_toml_writer_round_trips_the_shipped_scene() -> None:
     assert tomllib.loads(_toml(BASE)) == BASE
+    odd = {"s": "a\x7f\x00\n\"\\é\U0001f600", "f": [math.inf, -0.0], "t": {"x y": True}}
+    assert tomllib.loads(_toml(odd)) == odd
 
 
 # -- hypothesis: bad scenes ---------------------------------------------------------------------
