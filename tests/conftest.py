@@ -3,9 +3,17 @@
 from __future__ import annotations
 
 import math
+import os
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# CI must be reproducible: Hypothesis draws the same examples on every run (set
+# HYPOTHESIS_PROFILE=explore locally to search with fresh random examples).
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+settings.register_profile("explore", deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 from components import exact
 from components.flow import FlowParams
