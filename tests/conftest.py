@@ -9,18 +9,18 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-# CI must be reproducible: Hypothesis draws the same examples on every run (set
-# HYPOTHESIS_PROFILE=explore locally to search with fresh random examples).
-settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
-settings.register_profile("explore", deadline=None)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
-
 from components import exact
 from components.flow import FlowParams
 from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams, RigidPlate, Roller, Traction
 from components.mesh import rectangle
 from coupler import CouplingSettings, Simulation
+
+# CI must be reproducible: Hypothesis draws the same examples on every run (set
+# HYPOTHESIS_PROFILE=explore locally to search with fresh random examples).
+settings.register_profile("ci", derandomize=True, deadline=None, print_blob=True)
+settings.register_profile("explore", deadline=None)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 # Mandel reference set of Mikelić, Wang & Wheeler (physics.md §3.3)
 MANDEL = dict(a=100.0, b=10.0, force=6e8, lam=1.65e9, mu=2.475e9, alpha=1.0,
