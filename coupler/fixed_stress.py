@@ -56,6 +56,10 @@ class SplitCoupler:
         self.acc = make_acceleration(settings.acceleration, depth=settings.anderson_depth,
                                      reuse=settings.reuse, relaxation=settings.relaxation)
         self._n_p = flow.n_nodes
+        self._n_c = flow.n_cells
+        # the undrained split's mechanics remembers ε_v^k: it is part of the iterate so that
+        # the fixed-point map depends on x alone (otherwise Anderson breaks)
+        self._with_eps = settings.scheme == "undrained"
         self._undrained = undrained_modulus
         self.reports: list[StepReport] = []
         #: wall time of the coupler's own work: "exchange" (get/set/state), "acceleration"
@@ -120,8 +124,12 @@ class SplitCoupler:
         sig = self.flow.get("reference_mean_total_stress")
         self._p_scale = max(float(np.max(np.abs(p))), 1.0)
         self._s_scale = max(float(np.max(np.abs(sig))), 1.0)
-        self._eps_iter = self.mechanics.get("volumetric_strain")
-        return np.concatenate([p, sig])
+        parts = [p, sig]
+        if self._with_eps:
+            eps = self.mechanics.get("volumetric_strain")
+            self._e_scale = max(float(np.max(np.abs(eps))), 1e-12)
+            parts.append(eps)
+        return np.concatenate(parts)
 
     def _rollback(self, saved: tuple[ComponentState, ComponentState]) -> None:
         with self.timer("exchange"):
@@ -130,15 +138,19 @@ class SplitCoupler:
 
     def _pass(self, x: Vec, t: float, dt: float, well_pressure: float | None) -> Vec:
         """One flow+mechanics pass in the scheme's order; returns H(x) = (p, σ̄)."""
-        p_in, sig_in = x[: self._n_p], x[self._n_p:]
+        n, c = self._n_p, self._n_c
+        p_in, sig_in = x[:n], x[n:n + c]
+        eps_in = x[n + c:] if self._with_eps else None
         if well_pressure is not None:
             self.flow.set("well_pressure", well_pressure)
         if self._flow_first:
             p = self._flow(sig_in, p_in, t, dt)
-            sig = self._mech(p, t, dt)
+            sig, _ = self._mech(p, t, dt, None)
         else:
-            sig = self._mech(p_in, t, dt)
+            sig, eps = self._mech(p_in, t, dt, eps_in)
             p = self._flow(sig, p_in, t, dt)
+            if self._with_eps:
+                return np.concatenate([p, sig, eps])
         return np.concatenate([p, sig])
 
     def _flow(self, sig: Vec, p_iter: Vec, t: float, dt: float) -> Vec:
@@ -149,17 +161,15 @@ class SplitCoupler:
         with self.timer("exchange"):
             return self.flow.get("pressure")
 
-    def _mech(self, p: Vec, t: float, dt: float) -> Vec:
-        undrained = self.settings.scheme == "undrained"
+    def _mech(self, p: Vec, t: float, dt: float, eps_iter: Vec | None) -> tuple[Vec, Vec | None]:
         with self.timer("exchange"):
             self.mechanics.set("pressure", p)
-            if undrained:
-                self.mechanics.set("volumetric_strain_iterate", self._eps_iter)
+            if eps_iter is not None:
+                self.mechanics.set("volumetric_strain_iterate", eps_iter)
         self.mechanics.do_step(t, dt)
         with self.timer("exchange"):
-            if undrained:
-                self._eps_iter = self.mechanics.get("volumetric_strain")
-            return self.mechanics.get("mean_total_stress")
+            eps = self.mechanics.get("volumetric_strain") if eps_iter is not None else None
+            return self.mechanics.get("mean_total_stress"), eps
 
     def _finish(self) -> None:
         """Close the step: σ̄^{n+1} is the mechanics output, consistent with p^{n+1}."""
@@ -170,19 +180,25 @@ class SplitCoupler:
     # -- measures -----------------------------------------------------------------------
     def _scale(self, x: Vec) -> Vec:
         y = x.copy()
-        y[: self._n_p] /= self._p_scale
-        y[self._n_p:] /= self._s_scale
+        n, c = self._n_p, self._n_c
+        y[:n] /= self._p_scale
+        y[n:n + c] /= self._s_scale
+        if self._with_eps:
+            y[n + c:] /= self._e_scale
         return y
 
     def _unscale(self, y: Vec) -> Vec:
         x = y.copy()
-        x[: self._n_p] *= self._p_scale
-        x[self._n_p:] *= self._s_scale
+        n, c = self._n_p, self._n_c
+        x[:n] *= self._p_scale
+        x[n:n + c] *= self._s_scale
+        if self._with_eps:
+            x[n + c:] *= self._e_scale
         return x
 
     def _residual(self, k: int, x: Vec, hx: Vec) -> IterationResidual:
-        n = self._n_p
-        dp, ds = hx[:n] - x[:n], hx[n:] - x[n:]
+        n, c = self._n_p, self._n_c
+        dp, ds = hx[:n] - x[:n], hx[n:n + c] - x[n:n + c]
         if not (np.all(np.isfinite(hx))):
             return IterationResidual(k, np.inf, np.inf, np.inf, np.inf)
         return IterationResidual(
@@ -190,7 +206,7 @@ class SplitCoupler:
             pressure_rms=float(np.linalg.norm(dp) / np.sqrt(dp.size)),
             pressure_rel=float(np.linalg.norm(dp) / max(np.linalg.norm(hx[:n]), 1e-300)),
             stress_rms=float(np.linalg.norm(ds) / np.sqrt(ds.size)),
-            stress_rel=float(np.linalg.norm(ds) / max(np.linalg.norm(hx[n:]), 1e-300)),
+            stress_rel=float(np.linalg.norm(ds) / max(np.linalg.norm(hx[n:n + c]), 1e-300)),
         )
 
     def _converged(self, r: IterationResidual) -> bool:

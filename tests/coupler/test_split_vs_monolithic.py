@@ -19,8 +19,10 @@ def _rel(a, b):
         CouplingSettings(scheme="fixed_stress", acceleration="anderson", rel_tol=1e-10),
         CouplingSettings(scheme="fixed_stress", acceleration="aitken", rel_tol=1e-10),
         CouplingSettings(scheme="fixed_stress", acceleration="anderson", reuse=2, rel_tol=1e-10),
+        # τ = α²M/K_dr = 4 on Mandel: only the unconditionally stable splits, accelerated
+        CouplingSettings(scheme="undrained", acceleration="anderson", rel_tol=1e-10),
     ],
-    ids=["plain", "anderson", "aitken", "anderson-reuse"],
+    ids=["plain", "anderson", "aitken", "anderson-reuse", "undrained-anderson"],
 )
 def test_mandel_split_matches_monolithic(make_mandel, settings):
     mono, *_ = make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic"))
