@@ -20,7 +20,7 @@ Examples
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -54,6 +54,15 @@ def make_coupler(mechanics: Component, flow: Component, settings: CouplingSettin
     return SplitCoupler(mechanics, flow, settings, undrained_modulus=und)
 
 
+def _set_cell_inputs(components: Sequence[Component], fields: Mapping[str, NDArray[np.float64]]) -> None:
+    for name, value in fields.items():
+        targets = [c for c in components if name in c.variables]
+        if not targets:
+            raise KeyError(f"no cell input '{name}'")
+        for c in targets:
+            c.set(name, value)
+
+
 @dataclass
 class Simulation:
     """Components, coupler and schedule of one coupled run."""
@@ -72,12 +81,18 @@ class Simulation:
               flow: FlowParams, coupling: CouplingSettings | None = None, *,
               schedule: WellSchedule | None = None,
               initial_pressure: NDArray[np.float64] | float = 0.0,
+              cell_inputs: Mapping[str, NDArray[np.float64]] | None = None,
               start_time: float = 0.0) -> Simulation:
-        """Build in-process components and a coupler, and initialise them."""
+        """Build in-process components and a coupler, and initialise them.
+
+        ``cell_inputs`` (stiffness_factor, biot_alpha, permeability) are set on both
+        components *before* the coupler initialises, so the initial σ̄ sees them.
+        """
         coupling = coupling or CouplingSettings()
         m = MechanicsSolver(domain, material, mech)
         f = FlowSolver(domain, material, flow)
         f.set("initial_pressure", initial_pressure)
+        _set_cell_inputs((m, f), cell_inputs or {})
         c = make_coupler(m, f, coupling, material)
         c.initialize(start_time)
         return cls(domain=domain, material=material, mechanics=m, flow=f, coupler=c,
@@ -122,14 +137,7 @@ class Simulation:
 
     def set_cell_inputs(self, **fields: NDArray[np.float64]) -> None:
         """Write per-cell inputs (stiffness_factor, biot_alpha, permeability) to both."""
-        for name, value in fields.items():
-            hit = False
-            for c in (self.flow, self.mechanics):
-                if name in c.variables:
-                    c.set(name, value)
-                    hit = True
-            if not hit:
-                raise KeyError(f"no cell input '{name}'")
+        _set_cell_inputs((self.flow, self.mechanics), fields)
 
     def run_adaptive(self, t_end: float, settings: AdaptiveSettings, *, dt0: float,
                      on_step: Callable[[Simulation, StepReport], bool | None] | None = None,

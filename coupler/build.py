@@ -27,12 +27,12 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from components.flow import FlowParams, FlowSolver
+from components.flow import FlowParams
 from components.materials import PoroMaterial
-from components.mechanics import Fixed, MechanicsParams, MechanicsSolver, RigidPlate, Roller, Traction
+from components.mechanics import Fixed, MechanicsParams, RigidPlate, Roller, Traction
 from components.mesh import Domain, RefinementZone, rectangle, with_rectangle_boundaries
 
-from .api import Simulation, make_coupler
+from .api import Simulation
 from .scene import Fault, Issue, Layer, MaterialRegion, Scene, SceneError, Well
 from .schedule import WellSchedule
 
@@ -318,14 +318,6 @@ def build_simulation(scene: Scene, components: Components | None = None, *,
     """
     domain, material, mech, flow = components or build_components(scene)
     damage = initial_damage(scene, domain) if damage is None else damage
-    m = MechanicsSolver(domain, material, mech)
-    f = FlowSolver(domain, material, flow)
-    f.set("initial_pressure", scene.initial.pressure)
-    for name, value in damaged_inputs(scene, material, damage).items():
-        for c in (m, f):
-            if name in c.variables:
-                c.set(name, value)
-    c = make_coupler(m, f, scene.coupling.settings(), material)
-    c.initialize(start_time)
-    return Simulation(domain=domain, material=material, mechanics=m, flow=f, coupler=c,
-                      schedule=build_schedule(scene), time=start_time)
+    return Simulation.build(domain, material, mech, flow, scene.coupling.settings(),
+                            schedule=build_schedule(scene), initial_pressure=scene.initial.pressure,
+                            cell_inputs=damaged_inputs(scene, material, damage), start_time=start_time)
