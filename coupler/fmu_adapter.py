@@ -34,7 +34,9 @@ from __future__ import annotations
 import collections
 import contextlib
 import ctypes
+import itertools
 import shutil
+import sys
 import uuid
 import weakref
 from collections.abc import Mapping
@@ -96,12 +98,13 @@ class FmuComponent:
     instance_name
         FMI instance name (default: the component name).
     logging_on
-        Ask the FMU for debug logging (messages are kept and shown on errors).
+        Let the FMU log (FMI 2 pythonfmu forwards even its error messages only when on);
+        messages are kept, not printed, and shown in :class:`FmuError`.
     keep_states
         Number of live FMU-state handles kept for fast rollback.
     """
 
-    def __init__(self, path: str | Path, *, instance_name: str | None = None, logging_on: bool = False,
+    def __init__(self, path: str | Path, *, instance_name: str | None = None, logging_on: bool = True,
                  keep_states: int = 4) -> None:
         from fmpy import extract, read_model_description
 
@@ -109,6 +112,7 @@ class FmuComponent:
         self._unzip = Path(extract(str(self.path)))
         self._cleanup = weakref.finalize(self, shutil.rmtree, self._unzip, True)
         self._fmu: Any = None
+        self._fatal = False
         self._log: collections.deque[str] = collections.deque(maxlen=40)
         self._states: collections.OrderedDict[str, Any] = collections.OrderedDict()
         self._keep = max(1, int(keep_states))
@@ -165,11 +169,16 @@ class FmuComponent:
             from fmpy.logging import addLoggerProxy
 
             cb = fmi2CallbackFunctions()
-            cb.logger = fmi2CallbackLoggerTYPE(self._log2)
+            cb.logger = _fmi2_logger(fmi2CallbackLoggerTYPE)
             cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            self._sink_id = next(_SINK_IDS)
+            _LOG_SINKS[self._sink_id] = weakref.ref(self)
+            cb.componentEnvironment = self._sink_id
+            # fmpy's varargs proxy keeps ONE process-wide target: it must never be a callback
+            # that dies with this adapter, hence the module-level dispatcher above
             addLoggerProxy(ctypes.byref(cb))
-            self._callbacks = cb  # keep alive
+            self._callbacks = cb  # the FMU keeps a pointer to this struct
             fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(self._unzip),
                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=instance_name)
             self._fmu = fmu
@@ -186,9 +195,6 @@ class FmuComponent:
         self._instantiated = True
         self._check_identity()
 
-    def _log2(self, env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
-        self._log.append(f"[{status}] {_s(category)}: {_s(message)}")
-
     def _log3(self, env: Any, status: int, category: bytes, message: bytes) -> None:
         self._log.append(f"[{status}] {_s(category)}: {_s(message)}")
 
@@ -201,10 +207,15 @@ class FmuComponent:
                            f"its build info says {self._n_nodes}, {self._n_cells}, {self.mesh_sha256[:12]}")
 
     def _call(self, fn: Any, *args: Any, **kwargs: Any) -> Any:
+        if self._fatal:
+            raise FmuError(f"{self.path.name}: an earlier FMI call failed fatally; the instance is unusable")
         try:
             return fn(*args, **kwargs)
         except Exception as e:
-            log = "\n  ".join(self._log) or "(no log messages; pass logging_on=True for more)"
+            # pythonfmu turns every Python exception into fmi2Fatal/fmi3Fatal and drops its
+            # Python instance: no further call (not even terminate) is safe after that
+            self._fatal = getattr(e, "status", None) == 4 or self._fatal
+            log = "\n  ".join(self._log) or "(no log messages)"
             raise FmuError(f"{self.path.name} ({getattr(self, 'name', '?')}): {e}\n  FMU log:\n  {log}") from e
 
     # -- Component protocol: declarations ------------------------------------------------
@@ -325,15 +336,17 @@ class FmuComponent:
         """Free FMU states and the instance, unload the library, delete the unzipped files."""
         fmu, self._fmu = self._fmu, None
         if fmu is not None and getattr(self, "_instantiated", False):
-            for handle in self._states.values():
-                with contextlib.suppress(Exception):  # best effort while closing
-                    fmu.freeFMUState(handle)
+            if not self._fatal:
+                for handle in self._states.values():
+                    with contextlib.suppress(Exception):  # best effort while closing
+                        fmu.freeFMUState(handle)
             self._states.clear()
             try:
-                if getattr(self, "_is_setup", False):
+                if getattr(self, "_is_setup", False) and not self._fatal:
                     fmu.terminate()
             finally:
                 fmu.freeInstance()
+        _LOG_SINKS.pop(getattr(self, "_sink_id", 0), None)
         self._cleanup()
 
     def __enter__(self) -> FmuComponent:
@@ -348,6 +361,29 @@ class FmuComponent:
 
 
 # -- helpers ------------------------------------------------------------------------------------
+_LOG_SINKS: dict[int, weakref.ref[FmuComponent]] = {}
+_SINK_IDS = itertools.count(1)
+_LOGGER2: Any = None
+
+
+def _dispatch_fmi2_log(env: Any, instance: bytes, status: int, category: bytes, message: bytes) -> None:
+    ref = _LOG_SINKS.get(int(env or 0))
+    owner = ref() if ref is not None else None
+    line = f"[{status}] {_s(category)}: {_s(message)}"
+    if owner is None:
+        print(f"[{_s(instance)}] {line}", file=sys.stderr)
+    else:
+        owner._log.append(line)
+
+
+def _fmi2_logger(cfunctype: Any) -> Any:
+    """The one FMI 2 logger callback of the process (created once, never freed)."""
+    global _LOGGER2
+    if _LOGGER2 is None:
+        _LOGGER2 = cfunctype(_dispatch_fmi2_log)
+    return _LOGGER2
+
+
 def _s(b: Any) -> str:
     return b.decode("utf-8", "replace") if isinstance(b, bytes) else str(b)
 

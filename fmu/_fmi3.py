@@ -37,15 +37,18 @@ _VARIABILITY = {"continuous": Fmi3Variability.continuous, "tunable": Fmi3Variabi
 
 
 class _Float64Field(Float64):
-    """Float64 whose array start value is written in full (or as one value when uniform)."""
+    """Float64 whose start value round-trips exactly (``repr``, not ``.16g``) and is never truncated.
+
+    An array start is written in full, or as one value when all entries agree.
+    """
 
     def get_start_str(self, value: Any, formatter: Callable[[Any], str]) -> str:
         if not self.dimensions:
-            return formatter(value)
+            return repr(float(value))
         vals = np.asarray(value, dtype=float).reshape(-1)
         if vals.size and np.all(vals == vals[0]):
-            return formatter(float(vals[0]))
-        return " ".join(formatter(float(v)) for v in vals)
+            return repr(float(vals[0]))
+        return " ".join(map(repr, vals.tolist()))
 
 
 class Fmi3FieldMixin:

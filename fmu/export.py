@@ -39,6 +39,8 @@ from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree as ET
 
+import numpy as np
+
 import components
 
 from .bundle import (
@@ -179,17 +181,21 @@ def export_fmu(spec: ComponentSpec, component: str, out_dir: str | Path, fmi_ver
 
                 built = Builder3.build_FMU(script, dest=build_dir, project_files=project,
                                            canGetAndSetFMUState="true", canSerializeFMUState="true")
-        fields = fmi_fields(spec.build(component).variables.values(), spec.n_nodes, spec.n_cells)
-        _rewrite_model_description(Path(built), target, fields, fmi_version)
+        solver = spec.build(component)
+        fields = fmi_fields(solver.variables.values(), spec.n_nodes, spec.n_cells)
+        starts = {f.name: np.asarray(solver.get(f.variable), dtype=float).reshape(-1)[f.component::f.ncomp]
+                  for f in fields if f.causality != "output"}
+        _rewrite_model_description(Path(built), target, fields, fmi_version, starts)
     return target
 
 
 # -- model description post-processing ---------------------------------------------------------
-def _rewrite_model_description(src: Path, dest: Path, fields: list[FmiField], fmi_version: int) -> None:
+def _rewrite_model_description(src: Path, dest: Path, fields: list[FmiField], fmi_version: int,
+                               starts: Mapping[str, np.ndarray]) -> None:
     with zipfile.ZipFile(src) as zin:
         root = ET.fromstring(zin.read("modelDescription.xml"))
         if fmi_version == 2:
-            _patch_fmi2(root, fields)
+            _patch_fmi2(root, fields, starts)
         else:
             _patch_fmi3(root)
         xml = ET.tostring(root, encoding="UTF-8", xml_declaration=True)
@@ -210,8 +216,12 @@ def _unit_definitions(units: set[str], tag_unit: str = "Unit") -> ET.Element:
     return defs
 
 
-def _patch_fmi2(root: ET.Element, fields: list[FmiField]) -> None:
-    """Add UnitDefinitions, Real units and the ModelStructure/InitialUnknowns pythonfmu omits."""
+def _patch_fmi2(root: ET.Element, fields: list[FmiField], starts: Mapping[str, np.ndarray]) -> None:
+    """Add UnitDefinitions, Real units and the ModelStructure/InitialUnknowns pythonfmu omits.
+
+    Start values are rewritten with ``repr`` (pythonfmu writes ``.16g``, which does not
+    round-trip every double).
+    """
     unit_of = {f.name: f.unit for f in fields}
     variables = root.find("ModelVariables")
     if variables is None:
@@ -225,6 +235,9 @@ def _patch_fmi2(root: ET.Element, fields: list[FmiField]) -> None:
         if real is not None and base in unit_of:
             real.set("unit", unit_of[base])
             used.add(unit_of[base])
+            if base in starts and real.get("start") is not None:
+                entry = int(name[len(base) + 1:-1]) - 1 if name != base else 0
+                real.set("start", repr(float(starts[base][entry])))
         if sv.get("causality") == "output" and sv.get("initial") in (None, "approx", "calculated"):
             outputs.append(index)
     if used:
