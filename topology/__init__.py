@@ -94,7 +94,8 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False) -> Topology
     ``alpha_f``, ``permeability_contrast`` (or ``k_f`` / ``permeability_f`` [m²]),
     ``inclusion_diameter`` [m], ``nucleation_fraction``, ``calibration``,
     ``prestress_follows_damage`` (default: true when there is an in-situ stress),
-    ``max_inner_iterations``, and ``refinement`` with ``enabled``, ``size`` [m],
+    ``unilateral`` (no nucleation where tr e ≤ 0), ``max_inner_iterations``, and ``refinement``
+    with ``enabled``, ``size`` [m],
     ``radius`` [m], ``max_cells``. δ is ``fault.width`` (or ``topology.delta``).
     """
     topo = _get(scene, "topology", None)
@@ -121,6 +122,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False) -> Topology
         "calibration": float(_get(topo, "calibration", CALIBRATION_C)),
         "prestress_follows_damage": bool(_get(topo, "prestress_follows_damage", insitu_nonzero)),
         "max_inner_iterations": int(_get(topo, "max_inner_iterations", 400)),
+        "unilateral": bool(_get(topo, "unilateral", False)),
         "refinement": refinement,
     }
     if kw["permeability_f"] is not None:

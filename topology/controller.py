@@ -70,7 +70,6 @@ from numpy.typing import ArrayLike, NDArray
 from .derivative import (
     fit_quadratic,
     kappa_from_fracture_energy,
-    quadratic_in_load,
     topological_derivative_prestress,
 )
 
@@ -81,6 +80,7 @@ __all__ = [
     "RefinementSettings",
     "TopologyController",
     "TopologySettings",
+    "critical_load_factor",
     "fault_mask",
     "select_beta",
     "topological_derivative_cells",
@@ -154,6 +154,9 @@ class TopologySettings:
     calibration: float = CALIBRATION_C
     #: the in-situ stress of a damaged cell is scaled by ρ (ζ = ρ, physics.md §1.3b)
     prestress_follows_damage: bool = False
+    #: unilateral gate: no nucleation where the strain is volumetrically compressive (tr e ≤ 0),
+    #: i.e. ahead of a closed crack; off in the seed's model
+    unilateral: bool = False
     #: safety cap on nucleations per coupling step [-]
     max_inner_iterations: int = 400
     refinement: RefinementSettings = field(default_factory=lambda: RefinementSettings(enabled=False))
@@ -387,6 +390,57 @@ def select_beta(td: Array, areas: Array, target: float, *, tol: float = 1e-12,
     return lo, mask(lo)
 
 
+def critical_load_factor(coefficients: tuple[Array, Array, Array], kappa: float | Array, areas: Array,
+                         target: float, *, exclude: NDArray[np.bool_] | None = None,
+                         gate: tuple[Array, Array] | None = None,
+                         grid: int = 64, tol: float = 1e-12) -> float | None:
+    """Smallest s in [0, 1] after which |{D_T J(s) + κ < 0}| ≥ ``target`` holds up to s = 1.
+
+    ``D_T J(s) = A + Bs + Cs²`` per cell (exact along an affine path between two states).
+    The area of the negative set is evaluated on a grid of s and the *last* entry into
+    |ω*| ≥ target before s = 1 is refined by bisection, so per-cell non-monotone behaviour
+    (a set that is critical at s = 0, stops being so and becomes critical again) is
+    handled. Returns None if |ω*(1)| < target. ``gate = (g0, g1)`` admits a cell only where
+    g0 + s·g1 > 0 (the unilateral condition tr e(s) > 0).
+
+    Examples
+    --------
+    Two unit cells with D_T J(s) = −4s² and −s², κ = 1, target 1.5: the second cell
+    turns negative at s = 1, the first at s = 0.5; both are needed.
+
+    >>> critical_load_factor((np.zeros(2), np.zeros(2), np.array([-4.0, -1.0])), 1.0,
+    ...                      np.ones(2), 1.5) is None
+    True
+    >>> round(critical_load_factor((np.zeros(2), np.zeros(2), np.array([-4.0, -1.2])), 1.0,
+    ...                            np.ones(2), 1.5), 6)
+    0.912871
+    """
+    a, b, c = (np.asarray(x, dtype=float) for x in coefficients)
+    ok = np.ones(a.shape, dtype=bool) if exclude is None else ~np.asarray(exclude, dtype=bool)
+    k = np.broadcast_to(np.asarray(kappa, dtype=float), ok.shape)
+    a, b, c, w = a[ok] + k[ok], b[ok], c[ok], np.asarray(areas)[ok]
+    g0, g1 = (np.zeros_like(a) + 1.0, np.zeros_like(a)) if gate is None else (gate[0][ok], gate[1][ok])
+
+    def area(s: float) -> float:
+        return float(w[((a + s * (b + s * c)) < 0) & (g0 + s * g1 > 0)].sum())
+
+    if area(1.0) < target:
+        return None
+    ss = np.linspace(0.0, 1.0, grid + 1)
+    vals = np.array([area(x) for x in ss])
+    below = np.flatnonzero(vals < target)
+    if below.size == 0:
+        return 0.0
+    lo, hi = float(ss[below[-1]]), float(ss[below[-1] + 1])
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if area(mid) >= target:
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def fault_mask(centroids: ArrayLike, *, center: Sequence[float], length: float, width: float,
                angle_deg: float = 0.0, shape: str = "stadium") -> NDArray[np.bool_]:
     """Cells of a straight fault of ``length`` and ``width`` δ (centroid test).
@@ -548,8 +602,11 @@ class TopologyController:
     def topological_derivative(self) -> Array:
         """D_T F = D_T J + κ_δ per cell at the current state; +inf inside ω."""
         mech = self.simulation.mechanics
-        d = self._td(mech.get("strain"), self._cell_pressure(mech.get("pressure"))) + self.kappa
+        e = mech.get("strain")
+        d = self._td(e, self._cell_pressure(mech.get("pressure"))) + self.kappa
         d[self._damage] = np.inf
+        if self.settings.unilateral:
+            d[e[:, 0] + e[:, 1] <= 0.0] = np.inf
         return d
 
     # -- the step hook ------------------------------------------------------------------------
@@ -569,7 +626,7 @@ class TopologyController:
         td = self.topological_derivative()
         if s.refinement.enabled and _area_of(td < 0, self.simulation.domain.areas) >= s.nucleation_area:
             td, _ = self._refine_ahead(td)  # line 6 before the first nucleation of the step
-        if self.critical_pressure is None:
+        if self.critical_pressure is None and _area_of(td < 0, self.simulation.domain.areas) >= s.nucleation_area:
             self._locate_critical()
         new: list[NucleationEvent] = []
         changed = False
@@ -625,6 +682,10 @@ class TopologyController:
         from .refine import rebuild_simulation
 
         sim = self.simulation
+        want = self.cell_inputs()
+        if all(np.allclose(c.get(k), v) for c in (getattr(sim, "flow", None), sim.mechanics) if c is not None
+               for k, v in want.items() if k in c.variables):
+            return  # the builder already set the fault before initialising (coupler.build)
         try:
             self.simulation = rebuild_simulation(
                 sim, domain=sim.domain, material=sim.material, parent=np.arange(sim.domain.n_cells),
@@ -645,16 +706,15 @@ class TopologyController:
         if e0.shape != e1.shape:
             return
         vals = [self._td(e0 + s * (e1 - e0), p0 + s * (p1 - p0)) for s in (0.0, 1.0, 2.0)]
-        a, b, c = fit_quadratic([0.0, 1.0, 2.0], vals)
-        sc = np.asarray(quadratic_in_load(self.kappa, coefficients=(a, b, c)), dtype=float)
-        sc[self._damage] = np.inf
-        areas = self.simulation.domain.areas
-        order = np.argsort(sc)
-        cum = np.cumsum(areas[order])
-        k = int(np.searchsorted(cum, self.settings.nucleation_area * (1 - 1e-12)))
-        if k >= sc.size or not np.isfinite(sc[order[k]]) or sc[order[k]] > 1.0 + 1e-9:
-            return  # no nucleation within this step (or one detected only at the end: below)
-        s_star = float(np.clip(sc[order[k]], 0.0, 1.0))
+        gate = None
+        if self.settings.unilateral:
+            tr0, tr1 = e0[:, 0] + e0[:, 1], e1[:, 0] + e1[:, 1]
+            gate = (tr0, tr1 - tr0)
+        s_star = critical_load_factor(fit_quadratic([0.0, 1.0, 2.0], vals), self.kappa,
+                                      self.simulation.domain.areas, self.settings.nucleation_area,
+                                      exclude=self._damage, gate=gate)
+        if s_star is None:
+            return
         t0, t1 = prev["time"], float(self.simulation.time)
         w0, w1 = prev["well_pressure"], self._well_pressure(t1)
         self.nucleation_time = t0 + s_star * (t1 - t0)

@@ -103,6 +103,8 @@ class CrackCase:
     calibration: float = CALIBRATION_C
     #: in-situ stress (σxx, σyy, σxy, σzz) [Pa], tension positive
     insitu_stress: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+    #: unilateral gate of the controller (no nucleation where tr e ≤ 0)
+    unilateral: bool = False
 
     @property
     def lefm(self) -> float:
@@ -132,6 +134,7 @@ def pressurized_crack(case: CrackCase, *, rate: float | None = None,
     settings = TopologySettings(fracture_energy=case.fracture_energy, delta=case.delta, rho0=case.rho0,
                                 alpha_f=case.alpha_f, calibration=case.calibration,
                                 prestress_follows_damage=insitu, max_inner_iterations=max_inner_iterations,
+                                unilateral=case.unilateral,
                                 refinement=refinement or RefinementSettings(enabled=False))
     dmg = fault_mask(d.centroids, center=(0.0, 0.0), length=2 * case.a, width=case.delta,
                      angle_deg=case.angle_deg)

@@ -175,6 +175,10 @@ def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray
         ok = todo & (np.minimum(np.minimum(l0, l1), l2) >= -1e-10)
         cell[ok] = c[ok]
         lam[ok] = np.stack([l0, l1, l2], axis=1)[ok]
+    miss = np.flatnonzero(cell < 0)
+    if miss.size and k < t.shape[1]:  # strongly graded meshes: widen the candidate set
+        c2, l2_ = locate_points(mesh, pts[miss].T, k=min(8 * k, t.shape[1]))
+        cell[miss], lam[miss] = c2, l2_
     return cell, lam
 
 
