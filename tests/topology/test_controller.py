@@ -11,22 +11,16 @@ import numpy as np
 import pytest
 
 import topology.controller as tc
-from components.flow import FlowParams
-from components.materials import PoroMaterial
-from components.mechanics import Fixed, MechanicsParams, MechanicsSolver
-from components.mesh import RefinementZone, rectangle
-from coupler import CouplingSettings, Simulation
+from components.mechanics import MechanicsSolver
 from coupler.schedule import WellSchedule
 from topology import (
-    TopologyController,
     TopologySettings,
     build_controller,
-    fault_mask,
     select_beta,
     topological_derivative_cells,
 )
 from topology.derivative import topological_derivative_energy, topological_derivative_prestress
-from topology.griffith import CrackCase, pressurized_crack, segment_distance
+from topology.griffith import CrackCase, pressurized_crack
 
 # a small, coarse pressurised crack: fast, and it propagates
 SMALL = CrackCase(a=0.2, delta=0.05, domain_factor=10)
@@ -222,27 +216,7 @@ def test_max_inner_iterations_warns():
 
 
 # --- the coupled path -------------------------------------------------------------------------------
-def coupled_crack(refine: bool = False):
-    """A small coupled Biot run: fault region = well at p̄(t), tight matrix, clamped sides."""
-    a, delta = 0.2, 0.05
-    d = rectangle(2.0, 2.0, 0.1, origin=(-1.0, -1.0), zones=[
-        RefinementZone(contains=lambda x: segment_distance(x, half_length=a) < 0.15, size=0.05),
-        RefinementZone(contains=lambda x: segment_distance(x, half_length=a) < 0.06, size=delta / 2)])
-    fault = fault_mask(d.centroids, center=(0, 0), length=2 * a, width=delta)
-    d = d.with_regions({"fault": lambda x: fault_mask(x.T, center=(0, 0), length=2 * a, width=delta)})
-    mat = PoroMaterial.uniform(d.n_cells, E=10e9, nu=0.25, alpha=0.8, biot_modulus=1e10,
-                               permeability=1e-17, viscosity=1e-3)
-    mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")))
-    lefm = math.sqrt(10e9 / (1 - 0.25**2) * 50.0 / (math.pi * a))
-    sim = Simulation.build(d, mat, mech, FlowParams(well="fault", drained=("left", "right", "top", "bottom")),
-                           CouplingSettings(rel_tol=1e-8), schedule=WellSchedule(rate=lefm / 10.0))
-    settings = TopologySettings(fracture_energy=50.0, delta=delta, rho0=1e-4, alpha_f=1.0,
-                                permeability_contrast=1e4,
-                                refinement=tc.RefinementSettings(enabled=refine))
-    return TopologyController(sim, settings, initial_damage=fault), lefm
-
-
-def test_coupled_path_updates_flow_consistently():
+def test_coupled_path_updates_flow_consistently(coupled_crack):
     ctl, lefm = coupled_crack()
     sim0 = ctl.simulation
     sim = sim0
@@ -273,7 +247,7 @@ def test_coupled_path_updates_flow_consistently():
     assert r.converged
 
 
-def test_build_controller_from_a_mapping_scene():
+def test_build_controller_from_a_mapping_scene(coupled_crack):
     ctl0, _ = coupled_crack()
     sim = ctl0.simulation
     scene = {"topology": {"enabled": True, "fracture_energy": 50.0, "rho0": 1e-4, "alpha_f": 1.0,

@@ -1,0 +1,43 @@
+"""Fixtures of the topology tests: a small coupled Biot crack."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from components.flow import FlowParams
+from components.materials import PoroMaterial
+from components.mechanics import Fixed, MechanicsParams
+from components.mesh import RefinementZone, rectangle
+from coupler import CouplingSettings, Simulation
+from coupler.schedule import WellSchedule
+from topology import RefinementSettings, TopologyController, TopologySettings, fault_mask
+from topology.griffith import segment_distance
+
+
+def _coupled_crack(refine: bool = False):
+    """A small coupled Biot run: fault region = well at p̄(t), tight matrix, clamped sides."""
+    a, delta = 0.2, 0.05
+    d = rectangle(2.0, 2.0, 0.1, origin=(-1.0, -1.0), zones=[
+        RefinementZone(contains=lambda x: segment_distance(x, half_length=a) < 0.15, size=0.05),
+        RefinementZone(contains=lambda x: segment_distance(x, half_length=a) < 0.06, size=delta / 2)])
+    fault = fault_mask(d.centroids, center=(0, 0), length=2 * a, width=delta)
+    d = d.with_regions({"fault": lambda x: fault_mask(x.T, center=(0, 0), length=2 * a, width=delta)})
+    mat = PoroMaterial.uniform(d.n_cells, E=10e9, nu=0.25, alpha=0.8, biot_modulus=1e10,
+                               permeability=1e-17, viscosity=1e-3)
+    mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")))
+    lefm = math.sqrt(10e9 / (1 - 0.25**2) * 50.0 / (math.pi * a))
+    sim = Simulation.build(d, mat, mech, FlowParams(well="fault", drained=("left", "right", "top", "bottom")),
+                           CouplingSettings(rel_tol=1e-8), schedule=WellSchedule(rate=lefm / 10.0))
+    settings = TopologySettings(fracture_energy=50.0, delta=delta, rho0=1e-4, alpha_f=1.0,
+                                permeability_contrast=1e4,
+                                refinement=RefinementSettings(enabled=refine))
+    return TopologyController(sim, settings, initial_damage=fault), lefm
+
+
+
+@pytest.fixture(scope="session")
+def coupled_crack():
+    """Factory: ``coupled_crack(refine=False) -> (controller, p_LEFM)``."""
+    return _coupled_crack
