@@ -53,7 +53,7 @@ from fmu.bundle import DATA_DIR, SPEC_FILE, load_build_info
 from fmu.naming import fmi_fields, variable_from_dict
 from fmu.spec import ComponentSpec
 
-__all__ = ["FmuComponent", "FmuError", "fmu_simulation", "open_fmu_pair"]
+__all__ = ["FmuComponent", "FmuError", "fmu_simulation", "open_fmu_pair", "scene_fmu_simulation"]
 
 
 class FmuError(RuntimeError):
@@ -456,8 +456,13 @@ def open_fmu_pair(directory: str | Path, **kwargs: Any) -> tuple[FmuComponent, F
 
 def fmu_simulation(mechanics: FmuComponent, flow: FmuComponent, coupling: Any = None, *,
                    schedule: Any = None, initial_pressure: NDArray[np.float64] | float = 0.0,
+                   cell_inputs: Mapping[str, NDArray[np.float64]] | None = None,
                    start_time: float = 0.0) -> Any:
-    """A :class:`coupler.Simulation` over two FMUs, initialised like :meth:`Simulation.build`."""
+    """A :class:`coupler.Simulation` over two FMUs, initialised like :meth:`Simulation.build`.
+
+    ``cell_inputs`` (stiffness_factor, biot_alpha, permeability) are set on both FMUs before
+    the coupler initialises, as in-process.
+    """
     from .api import Simulation, make_coupler
     from .schedule import WellSchedule
     from .settings import CouplingSettings
@@ -465,7 +470,47 @@ def fmu_simulation(mechanics: FmuComponent, flow: FmuComponent, coupling: Any = 
     spec = mechanics.spec
     coupling = coupling or CouplingSettings()
     flow.set("initial_pressure", initial_pressure)
+    for name, value in (cell_inputs or {}).items():
+        targets = [c for c in (mechanics, flow) if name in c.variables]
+        if not targets:
+            raise KeyError(f"no cell input '{name}'")
+        for c in targets:
+            c.set(name, value)
     c = make_coupler(mechanics, flow, coupling, spec.material)
     c.initialize(start_time)
     return Simulation(domain=spec.domain, material=spec.material, mechanics=mechanics, flow=flow, coupler=c,
                       schedule=schedule or WellSchedule(), time=start_time)
+
+
+def scene_fmu_simulation(scene: Any, fmu_dir: str | Path, state: Mapping[str, Any] | None = None) -> Any:
+    """The FMU counterpart of :func:`coupler.build.build_simulation` (``tdfrac run SCENE --fmu DIR``).
+
+    Loads the FMU pair of ``fmu_dir`` and refuses it unless it was exported for this scene's
+    mesh, material and parameters (same ``--set`` overrides). ``state`` is a resume
+    checkpoint (its damage and time are used; the component states are restored by the caller).
+    """
+    from .build import build_components, build_schedule, damaged_inputs, initial_damage
+
+    comps = build_components(scene)
+    domain = state["domain"] if state is not None else comps.domain
+    material = state["material"] if state is not None else comps.material
+    mech, flow = open_fmu_pair(fmu_dir)
+    try:
+        exported = mech.spec
+        wanted = ComponentSpec(domain=domain, material=material, mechanics=comps.mechanics, flow=comps.flow,
+                               metadata=exported.metadata)
+        if wanted.mesh_sha256 != exported.mesh_sha256:
+            raise FmuError(f"FMUs in {fmu_dir} were exported for another mesh ({exported.n_nodes} nodes, "
+                           f"scene has {wanted.n_nodes}); re-export with tdfrac export-fmu SCENE --all")
+        if wanted.sha256() != exported.sha256():
+            raise FmuError(f"FMUs in {fmu_dir} were exported with other material or parameters than this "
+                           "scene; re-export with the same --set overrides")
+        damage = initial_damage(scene, domain) if state is None else state["damage"]
+        return fmu_simulation(mech, flow, scene.coupling.settings(), schedule=build_schedule(scene),
+                              initial_pressure=scene.initial.pressure,
+                              cell_inputs=damaged_inputs(scene, material, damage),
+                              start_time=0.0 if state is None else state["time"])
+    except BaseException:
+        mech.close()
+        flow.close()
+        raise

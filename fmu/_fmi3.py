@@ -105,13 +105,15 @@ class Fmi3FieldMixin:
     # -- data ------------------------------------------------------------------------------
     def get_float64(self, vrs: list[int]) -> list[float]:
         f = self._facade
+        if len(vrs) == 1 and f.is_array_vr(vrs[0]):
+            return f.get_array(vrs[0]).tolist()
         parts = [f.get_array(vr) if f.is_array_vr(vr) else np.asarray([self.vars[vr].getter()], dtype=float)
                  for vr in vrs]  # one entry per variable, not per value
         return np.concatenate(parts).tolist() if parts else []
 
     def set_float64(self, vrs: list[int], values: list[float]) -> None:
         f = self._facade
-        vals = np.asarray(values, dtype=float)
+        vals = np.fromiter(values, dtype=float, count=len(values))
         offset = 0
         for vr in vrs:  # one entry per variable, not per value
             if f.is_array_vr(vr):

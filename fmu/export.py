@@ -55,8 +55,8 @@ from .bundle import (
 from .naming import UNIT_EXPONENTS, FmiField, fmi_fields, variable_to_dict
 from .spec import COMPONENTS, ComponentSpec
 
-__all__ = ["FMI_VERSIONS", "SystemExport", "export_all", "export_fmu", "facade_script", "stage_resources",
-           "write_ssd"]
+__all__ = ["FMI_VERSIONS", "SystemExport", "export_all", "export_fmu", "export_scene", "facade_script",
+           "stage_resources", "write_ssd"]
 
 FMI_VERSIONS = (2, 3)
 _HERE = Path(__file__).resolve().parent
@@ -382,3 +382,23 @@ def _coupling_dict(coupling: Mapping[str, Any] | Any | None) -> dict[str, Any]:
     if isinstance(coupling, Mapping):
         return dict(coupling)
     return asdict(coupling)
+
+
+def export_scene(scene: Any, out_dir: str | Path, component: str | None = None, fmi_version: int = 2,
+                 *, source: str | None = None) -> list[Path]:
+    """``tdfrac export-fmu``: FMUs for a scene (one component, or both plus the SSP when ``component`` is None).
+
+    ``scene`` is a :class:`coupler.scene.Scene`; its mesh, material and parameters become the
+    FMUs' bundled spec (the scene's name and ``source`` are recorded as metadata).
+    """
+    from coupler.build import build_components
+
+    c = build_components(scene)
+    meta = {"scene": str(getattr(scene, "name", "") or "scene")}
+    if source:
+        meta["source"] = str(source)
+    spec = ComponentSpec(domain=c.domain, material=c.material, mechanics=c.mechanics, flow=c.flow, metadata=meta)
+    if component is None:
+        res = export_all(spec, out_dir, fmi_version, coupling=scene.coupling.settings())
+        return [res.mechanics, res.flow, res.ssd, res.ssp]
+    return [export_fmu(spec, component, out_dir, fmi_version)]

@@ -99,6 +99,7 @@ class FieldFacade:
         # value-reference tables, filled by bind_scalars / bind_arrays
         self._vr_var = np.zeros(0, dtype=np.int64)
         self._vr_flat = np.zeros(0, dtype=np.int64)
+        self._vr_field = np.zeros(0, dtype=np.int64)
         self._array_vr: dict[int, FmiField] = {}
 
     # -- value references -------------------------------------------------------------
@@ -110,15 +111,17 @@ class FieldFacade:
         total = first_vr + sum(f.size for f in self.fields)
         vr_var = np.full(total, -1, dtype=np.int64)
         vr_flat = np.full(total, -1, dtype=np.int64)
+        vr_field = np.full(total, -1, dtype=np.int64)
         out = []
         vr = first_vr
-        for f in self.fields:
+        for k, f in enumerate(self.fields):
             var = self._names.index(f.variable)
             vr_var[vr:vr + f.size] = var
             vr_flat[vr:vr + f.size] = np.arange(f.size) * f.ncomp + f.component
+            vr_field[vr:vr + f.size] = k
             out.append((f, vr))
             vr += f.size
-        self._vr_var, self._vr_flat = vr_var, vr_flat
+        self._vr_var, self._vr_flat, self._vr_field = vr_var, vr_flat, vr_field
         return out
 
     def bind_arrays(self, vrs: Mapping[int, FmiField]) -> None:
@@ -170,42 +173,62 @@ class FieldFacade:
         return self._flat[f.variable][f.component::f.ncomp].copy()
 
     # -- FMI 2: scalars -------------------------------------------------------------------
-    def _groups(self, vrs: Sequence[int]) -> tuple[NDArray[np.int64], list[tuple[int, Any]]]:
-        vr = np.asarray(vrs, dtype=np.int64).reshape(-1)
-        if vr.size == 0:
-            return vr, []
+    def _groups(self, vrs: Sequence[int]) -> tuple[int, list[tuple[int, Any, Any]]]:
+        """Split a request by variable: (variable, positions in the request, flat indices).
+
+        A request that is one contiguous run of one field (what a bulk master sends) maps
+        to a strided slice of the variable's buffer; anything else to index arrays.
+        """
+        vr = np.fromiter(vrs, dtype=np.int64, count=len(vrs)) if isinstance(vrs, list) else \
+            np.asarray(vrs, dtype=np.int64).reshape(-1)
+        n = vr.size
+        if n == 0:
+            return 0, []
         if vr.min() < 0 or vr.max() >= self._vr_var.size:
             raise FacadeError(f"{self.kind}: value reference out of range in {vr.min()}..{vr.max()}")
+        first, last = int(vr[0]), int(vr[-1])
+        if (last - first == n - 1 and self._vr_field[first] == self._vr_field[last] >= 0
+                and (n < 3 or bool(np.all(np.diff(vr) == 1)))):
+            f = self.fields[int(self._vr_field[first])]
+            start = int(self._vr_flat[first])
+            return n, [(int(self._vr_var[first]), slice(None), slice(start, start + (n - 1) * f.ncomp + 1, f.ncomp))]
         var = self._vr_var[vr]
         vmin, vmax = int(var.min()), int(var.max())
         if vmin < 0:
             raise FacadeError(f"{self.kind}: value reference {int(vr[np.argmin(var)])} is not a Real field")
         if vmin == vmax:
-            return vr, [(vmin, slice(None))]
-        return vr, [(int(v), var == v) for v in np.unique(var)]
+            return n, [(vmin, slice(None), self._vr_flat[vr])]
+        return n, [(int(v), var == v, self._vr_flat[vr[var == v]]) for v in np.unique(var)]
 
     def get_scalars(self, vrs: Sequence[int]) -> list[float]:
         """Values of FMI 2 scalar references, vectorised per variable."""
-        vr, groups = self._groups(vrs)
+        n, groups = self._groups(vrs)
         self._flush()
-        out = np.empty(vr.size)
-        for v, sel in groups:
+        if len(groups) == 1 and isinstance(groups[0][1], slice):
+            name = self._names[groups[0][0]]
+            self._refresh(name)
+            return self._flat[name][groups[0][2]].tolist()
+        out = np.empty(n)
+        for v, sel, idx in groups:
             name = self._names[v]
             self._refresh(name)
-            out[sel] = self._flat[name][self._vr_flat[vr[sel]]]
+            out[sel] = self._flat[name][idx]
         return out.tolist()
 
     def set_scalars(self, vrs: Sequence[int], values: Sequence[float]) -> None:
         """Write FMI 2 scalar references, vectorised per variable."""
-        vr, groups = self._groups(vrs)
-        vals = np.asarray(values, dtype=float).reshape(-1)
-        if vals.size != vr.size:
-            raise FacadeError(f"{self.kind}: {vr.size} value references but {vals.size} values")
-        for v, sel in groups:
+        n, groups = self._groups(vrs)
+        vals = (np.fromiter(values, dtype=float, count=len(values)) if isinstance(values, list)
+                else np.asarray(values, dtype=float).reshape(-1))
+        if vals.size != n:
+            raise FacadeError(f"{self.kind}: {n} value references but {vals.size} values")
+        for v, sel, idx in groups:
             name = self._names[v]
-            idx = self._vr_flat[vr[sel]]
-            n = self._flat[name].size
-            full = idx.size == n and bool(np.all(np.diff(idx) > 0))
+            size = self._flat[name].size
+            if isinstance(idx, slice):
+                full = idx.step == 1 and idx.start == 0 and idx.stop == size
+            else:
+                full = idx.size == size and bool(np.all(np.diff(idx) > 0))
             self._write(name, idx, vals[sel], full)
 
     # -- FMI 3: arrays ------------------------------------------------------------------------
@@ -219,8 +242,11 @@ class FieldFacade:
         return self._field(vr).size
 
     def get_array(self, vr: int) -> NDArray[np.float64]:
-        """Values of one FMI 3 field (array or scalar)."""
-        return self.values(self._field(vr))
+        """Values of one FMI 3 field (array or scalar), a view into the buffer: copy before keeping."""
+        f = self._field(vr)
+        self._flush()
+        self._refresh(f.variable)
+        return self._flat[f.variable][f.component::f.ncomp]
 
     def set_array(self, vr: int, values: Sequence[float] | NDArray[np.float64]) -> None:
         """Write a whole FMI 3 field."""

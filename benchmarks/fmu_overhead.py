@@ -1,0 +1,271 @@
+"""Wall time of a coupled run through FMUs against the same run in-process (issue 5 benchmark).
+
+The scene is a loaded, top-drained square with log-normal permeability on an ``n × n`` grid
+of P1 triangles ((n+1)² nodes; n = 99 gives 10 000 nodes). The same fixed-stress
+coupler (Anderson acceleration) runs
+
+* in-process: :meth:`coupler.Simulation.build` on :class:`MechanicsSolver`/:class:`FlowSolver`;
+* through FMUs: :func:`fmu.export.export_all`, then :func:`coupler.fmu_adapter.open_fmu_pair`
+  and :func:`coupler.fmu_adapter.fmu_simulation` (FMI 2 and/or FMI 3).
+
+Reported per path: export and load times (one-off), initialisation, stepping time, the
+stepping ratio FMU / in-process (target ≤ 1.15), the time spent in the adapter's FMI calls
+other than ``doStep`` (transfers and state handling), the iteration counts and the largest
+relative field difference. Each path runs ``--repeat`` times, alternating, and the minimum
+is kept (the machine is shared; timings are noisy).
+
+Usage::
+
+    python benchmarks/fmu_overhead.py --n 99 --steps 5 --fmi 2 3 --out docs
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import platform
+import shutil
+import subprocess
+import tempfile
+import time
+from collections import defaultdict
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from components.flow import FlowParams
+from components.materials import PoroMaterial
+from components.mechanics import Fixed, MechanicsParams, Roller, Traction
+from components.mesh import rectangle
+from coupler import CouplingSettings, Simulation
+from coupler.fmu_adapter import FmuComponent, fmu_simulation, open_fmu_pair
+from fmu.export import export_all
+from fmu.spec import ComponentSpec
+
+FIELDS = ("pressure", "mean_total_stress", "displacement")
+
+
+def make_spec(n: int) -> ComponentSpec:
+    """Loaded square [0, 1]², drained on top, rollers on the sides, log-normal permeability."""
+    d = rectangle(1.0, 1.0, 1.0 / n, nx=n, ny=n)
+    rng = np.random.default_rng(12345)
+    m = d.n_cells
+    mat = PoroMaterial(E=np.full(m, 1e8), nu=np.full(m, 0.25), alpha=np.full(m, 0.9),
+                       biot_modulus=np.full(m, 2e9), permeability=1e-13 * np.exp(rng.normal(0.0, 0.5, m)),
+                       viscosity=1e-3)
+    mech = MechanicsParams(boundary_conditions=(
+        Fixed(boundary="bottom"), Roller(boundary="left"), Roller(boundary="right"),
+        Traction(boundary="top", traction=(0.0, -1e5))))
+    return ComponentSpec(domain=d, material=mat, mechanics=mech, flow=FlowParams(drained=("top",)),
+                         metadata={"scene": f"benchmark-square-{n}"})
+
+
+@dataclass
+class Run:
+    """Timings [s] and results of one run."""
+
+    path: str
+    init: float
+    steps: float
+    iterations: list[int]
+    fields: dict[str, np.ndarray]
+    fmi_calls: dict[str, float] = field(default_factory=dict)
+
+
+def _run_in_process(spec: ComponentSpec, coupling: CouplingSettings, dt: float, n_steps: int) -> Run:
+    t0 = time.perf_counter()
+    sim = Simulation.build(spec.domain, spec.material, spec.mechanics, spec.flow, coupling)
+    t1 = time.perf_counter()
+    sim.run(dt=dt, n_steps=n_steps)
+    t2 = time.perf_counter()
+    return Run("in-process", t1 - t0, t2 - t1, sim.iterations, {f: sim.field(f) for f in FIELDS})
+
+
+class _CallTimer:
+    """Accumulates wall time per FmuComponent method (instrumentation of the benchmark only)."""
+
+    METHODS = ("set", "get", "get_state", "set_state", "do_step")
+
+    def __init__(self) -> None:
+        self.total: dict[str, float] = defaultdict(float)
+        self._saved = {}
+
+    def __enter__(self) -> _CallTimer:
+        for name in self.METHODS:
+            orig = getattr(FmuComponent, name)
+            self._saved[name] = orig
+
+            @functools.wraps(orig)
+            def wrapper(comp, *a, _orig=orig, _name=name, **k):
+                t = time.perf_counter()
+                try:
+                    return _orig(comp, *a, **k)
+                finally:
+                    self.total[_name] += time.perf_counter() - t
+
+            setattr(FmuComponent, name, wrapper)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for name, orig in self._saved.items():
+            setattr(FmuComponent, name, orig)
+
+
+def _run_fmu(folder: Path, version: int, coupling: CouplingSettings, dt: float, n_steps: int) -> tuple[Run, float]:
+    t0 = time.perf_counter()
+    mech, flow = open_fmu_pair(folder)
+    t1 = time.perf_counter()
+    try:
+        with _CallTimer() as timer:
+            sim = fmu_simulation(mech, flow, coupling)
+            t2 = time.perf_counter()
+            timer.total.clear()
+            sim.run(dt=dt, n_steps=n_steps)
+            t3 = time.perf_counter()
+        fields = {f: sim.field(f) for f in FIELDS}
+        return Run(f"FMI {version}", t2 - t1, t3 - t2, sim.iterations, fields, dict(timer.total)), t1 - t0
+    finally:
+        mech.close()
+        flow.close()
+
+
+def machine_info() -> dict[str, str]:
+    """CPU model and core count (``lscpu``), Python and library versions."""
+    info = {"python": platform.python_version(), "platform": platform.platform()}
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=True).stdout
+        keys = {"Model name": "cpu", "CPU(s)": "cpus", "Thread(s) per core": "threads_per_core",
+                "Core(s) per socket": "cores_per_socket", "Socket(s)": "sockets"}
+        for line in out.splitlines():
+            k, _, v = line.partition(":")
+            if k.strip() in keys:
+                info[keys[k.strip()]] = v.strip()
+    except (OSError, subprocess.CalledProcessError):
+        info["cpu"] = platform.processor() or "unknown"
+    import fmpy
+    import pythonfmu
+    import pythonfmu3
+    import scipy
+    import skfem
+
+    info.update(numpy=np.__version__, scipy=scipy.__version__, skfem=skfem.__version__,
+                fmpy=fmpy.__version__, pythonfmu=pythonfmu.__version__, pythonfmu3=pythonfmu3.__version__)
+    return info
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=99, help="cells per side (nodes = (n+1)^2)")
+    ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--dt", type=float, default=2.0, help="time step [s]")
+    ap.add_argument("--fmi", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--out", type=Path, default=None, help="folder for fmu-benchmark.md/.csv")
+    args = ap.parse_args(argv)
+
+    spec = make_spec(args.n)
+    coupling = CouplingSettings()
+    print(f"mesh: {spec.n_nodes} nodes, {spec.n_cells} cells; {args.steps} steps of {args.dt} s", flush=True)
+    tmp = Path(tempfile.mkdtemp(prefix="tdfrac_bench_"))
+    try:
+        exports, export_time, sizes = {}, {}, {}
+        for v in args.fmi:
+            t = time.perf_counter()
+            exports[v] = export_all(spec, tmp / f"fmi{v}", v, coupling=coupling)
+            export_time[v] = time.perf_counter() - t
+            sizes[v] = (exports[v].mechanics.stat().st_size + exports[v].flow.stat().st_size) / 1e6
+            print(f"FMI {v}: export {export_time[v]:.1f} s, {sizes[v]:.1f} MB", flush=True)
+        best: dict[str, Run] = {}
+        load_time: dict[int, float] = {}
+        for r in range(args.repeat):
+            runs = [_run_in_process(spec, coupling, args.dt, args.steps)]
+            for v in args.fmi:
+                run, load = _run_fmu(exports[v].mechanics.parent, v, coupling, args.dt, args.steps)
+                runs.append(run)
+                load_time[v] = min(load, load_time.get(v, np.inf))
+            for run in runs:
+                print(f"  repeat {r + 1}: {run.path:10s} init {run.init:6.2f} s, steps {run.steps:7.2f} s, "
+                      f"iterations {run.iterations}", flush=True)
+                if run.path not in best or run.steps < best[run.path].steps:
+                    best[run.path] = run
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    ref = best["in-process"]
+    rows = []
+    for name, run in best.items():
+        v = None if name == "in-process" else int(name.split()[-1])
+        diff = max(float(np.max(np.abs(run.fields[f] - ref.fields[f])) / np.max(np.abs(ref.fields[f])))
+                   for f in FIELDS)
+        fmi_other = sum(t for k, t in run.fmi_calls.items() if k != "do_step")
+        rows.append({
+            "path": name, "nodes": spec.n_nodes, "cells": spec.n_cells, "steps": args.steps,
+            "iterations": sum(run.iterations), "same_iterations": run.iterations == ref.iterations,
+            "max_rel_field_diff": diff, "export_s": export_time.get(v, 0.0) if v else 0.0,
+            "fmu_size_MB": sizes.get(v, 0.0) if v else 0.0, "load_s": load_time.get(v, 0.0) if v else 0.0,
+            "init_s": run.init, "steps_s": run.steps, "ratio_steps": run.steps / ref.steps,
+            "ratio_init_plus_steps": (run.init + run.steps) / (ref.init + ref.steps),
+            "fmi_transfer_state_s": fmi_other,
+            "fmi_transfer_state_ms_per_iteration": 1e3 * fmi_other / max(sum(run.iterations), 1),
+        })
+    for row in rows:
+        print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()})
+    if args.out is not None:
+        write_report(args.out, rows, machine_info(), args)
+
+
+def write_report(out: Path, rows: list[dict], info: dict[str, str], args: argparse.Namespace) -> None:
+    """Write ``fmu-benchmark.csv`` (one row per path, machine info repeated) and ``fmu-benchmark.md``."""
+    out.mkdir(parents=True, exist_ok=True)
+    with (out / "fmu-benchmark.csv").open("w", newline="") as fh:
+        cols = list(rows[0]) + [f"machine_{k}" for k in info]
+        w = csv.DictWriter(fh, fieldnames=cols)
+        w.writeheader()
+        for row in rows:
+            w.writerow({**row, **{f"machine_{k}": v for k, v in info.items()}})
+    fmt = lambda x: f"{x:.3g}" if isinstance(x, float) else str(x)  # noqa: E731
+    table = ["| path | steps [s] | ratio (steps) | ratio (init+steps) | init [s] | load [s] | export [s] | "
+             "FMU size [MB] | FMI set/get/state [ms/iteration] | iterations | same iterations | max rel. diff |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        table.append("| " + " | ".join(fmt(r[k]) for k in (
+            "path", "steps_s", "ratio_steps", "ratio_init_plus_steps", "init_s", "load_s", "export_s",
+            "fmu_size_MB", "fmi_transfer_state_ms_per_iteration", "iterations", "same_iterations",
+            "max_rel_field_diff")) + " |")
+    machine = "\n".join(f"* {k}: {v}" for k, v in info.items())
+    worst = max(r["ratio_steps"] for r in rows)
+    text = f"""# FMU overhead benchmark
+
+Produced by `python benchmarks/fmu_overhead.py --n {args.n} --steps {args.steps} --dt {args.dt} --fmi \
+{' '.join(map(str, args.fmi))} --repeat {args.repeat} --out docs` (issue 5). Raw numbers: `fmu-benchmark.csv`.
+
+Scene: loaded, top-drained square, log-normal permeability, {rows[0]['nodes']} nodes and {rows[0]['cells']}
+cells (P1), {args.steps} coupled steps, fixed-stress split with Anderson acceleration. The FMU runs drive the
+same `SplitCoupler` over two `FmuComponent`s (fmpy low-level API, raw ctypes transfers into persistent numpy
+buffers, `get/setFMUstate` rollback at every iteration, one serialised state per component and step).
+
+**Worst stepping ratio FMU / in-process: {worst:.3f}** (target ≤ 1.15). Times are the minimum over
+{args.repeat} alternating repeats on a shared machine; expect ±10–30 % noise on absolute times.
+
+{chr(10).join(table)}
+
+* *steps*: wall time of `Simulation.run`; *init*: components set up and the initial stress handed over
+  (`Simulation.build` / `fmu_simulation`); *load*: unzip, read the model description, instantiate
+  (FMU only, one-off); *export*: `export_all` of both FMUs and the SSP (one-off).
+* *FMI set/get/state*: wall time inside the adapter's `set`, `get`, `get_state` and `set_state` (value
+  transfers and FMU-state handling) per coupling iteration; `doStep` (the solves) is excluded.
+* FMI 2 exchanges fields as one Real scalar per entry, so its model description lists every entry
+  (export and load grow with the mesh); FMI 3 uses one array per field.
+
+Machine:
+
+{machine}
+"""
+    (out / "fmu-benchmark.md").write_text(text)
+    print(f"wrote {out / 'fmu-benchmark.md'} and {out / 'fmu-benchmark.csv'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,47 @@
+"""``tdfrac export-fmu`` and ``tdfrac run SCENE --fmu DIR`` on the shipped Terzaghi scene."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from coupler.cli import main
+
+pytestmark = pytest.mark.fmu
+pytest.importorskip("fmpy")
+
+SCENE = str(Path(__file__).parents[2] / "scenes" / "terzaghi.toml")
+
+
+def _probes(path: Path) -> list[list[str]]:
+    with (path / "probes.csv").open() as fh:
+        return list(csv.reader(fh))
+
+
+@pytest.mark.parametrize("fmi", ["2", "3"])
+def test_export_all_then_run_through_fmus_reproduces_the_in_process_run(tmp_path, fmi, monkeypatch):
+    monkeypatch.setenv("TDFRAC_NO_PROGRESS", "1")
+    fmus = tmp_path / "fmus"
+    assert main(["export-fmu", SCENE, "--all", "--fmi", fmi, "--out", str(fmus)]) == 0
+    assert {p.name for p in fmus.iterdir()} >= {"mechanics.fmu", "flow.fmu", "SystemStructure.ssd", "system.ssp"}
+    steps = ["--set", "time.steps=4"]
+    assert main(["run", SCENE, *steps, "--fmu", str(fmus), "--out", str(tmp_path / "fmu_run")]) == 0
+    assert main(["run", SCENE, *steps, "--out", str(tmp_path / "ref_run")]) == 0
+    assert _probes(tmp_path / "fmu_run") == _probes(tmp_path / "ref_run")
+    a, b = (json.loads((tmp_path / d / "summary.json").read_text()) for d in ("fmu_run", "ref_run"))
+    assert a["steps"] == b["steps"] == 4
+
+
+def test_export_one_component_and_refuse_a_mismatched_scene(tmp_path, capsys):
+    out = tmp_path / "one"
+    assert main(["export-fmu", SCENE, "--component", "flow", "--fmi", "3", "--out", str(out)]) == 0
+    assert [p.name for p in out.iterdir()] == ["flow.fmu"]
+    fmus = tmp_path / "fmus"
+    assert main(["export-fmu", SCENE, "--all", "--fmi", "3", "--out", str(fmus)]) == 0
+    code = main(["run", SCENE, "--set", "time.steps=1", "--set", "material.E='4 GPa'", "--fmu", str(fmus),
+                 "--out", str(tmp_path / "bad")])
+    assert code == 1
+    assert "other material or parameters" in capsys.readouterr().err
