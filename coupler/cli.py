@@ -115,13 +115,21 @@ def _cmd_run(args: argparse.Namespace) -> int:
     scene, out, resume = _run_target(args)
     progress, close = _progress_bar()
     try:
-        res = run(scene, out, resume=resume, progress=progress)
+        res = run(scene, out, resume=resume, progress=progress, fmu_dir=args.fmu)
     finally:
         close()
     s = res.summary
     since = "" if res.resumed_from_step is None else f" (resumed from step {res.resumed_from_step})"
     print(f"completed {s['steps']} steps to t = {s['time_s']:g} s in {s['wall_time_s']:.1f} s{since}; "
           f"outputs in {out}")
+    return EXIT_OK
+
+
+def _cmd_export_fmu(args: argparse.Namespace) -> int:
+    from fmu.export import export_scene
+
+    paths = export_scene(_scene(args), args.out, None if args.all else args.component, args.fmi, source=args.scene)
+    print("wrote " + ", ".join(str(p) for p in paths))
     return EXIT_OK
 
 
@@ -153,7 +161,20 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", metavar="DIR", help="output directory (default: out/<scene name>)")
     r.add_argument("--resume", nargs="?", const=True, default=False, metavar="DIR",
                    help="continue a killed run from its last checkpoint (in --out, or in DIR)")
+    r.add_argument("--fmu", metavar="DIR", help="run through the FMUs of 'tdfrac export-fmu SCENE --all --out DIR'")
     r.set_defaults(func=_cmd_run)
+
+    e = sub.add_parser("export-fmu", help="export the scene's components as FMUs (FMI 2 or 3)",
+                       description="Build one FMU per component for the scene's mesh; --all also writes "
+                                   "SystemStructure.ssd and system.ssp describing their connections.")
+    e.add_argument("scene", metavar="SCENE", help="scene TOML file")
+    which = e.add_mutually_exclusive_group(required=True)
+    which.add_argument("--component", choices=("mechanics", "flow"), help="the component to export")
+    which.add_argument("--all", action="store_true", help="both FMUs plus the SSP system description")
+    e.add_argument("--fmi", type=int, choices=(2, 3), default=2, help="FMI version (default 2)")
+    _add_overrides(e, probes=False)
+    e.add_argument("--out", metavar="DIR", required=True, help="output directory")
+    e.set_defaults(func=_cmd_export_fmu)
 
     v = sub.add_parser("validate", help="check a scene without running it",
                        description="Check a scene (schema, units, ranges, mesh); exit 2 on any error.")

@@ -211,7 +211,9 @@ def _make_controller(scene: Scene, sim: Simulation) -> Any:
 def _simulation(scene: Scene, state: dict[str, Any] | None, fmu_dir: str | Path | None) -> Simulation:
     """A fresh simulation, on the checkpointed mesh and material when resuming."""
     if fmu_dir is not None:
-        raise RunFailed(f"FMU backend not available yet (fmu_dir = {str(fmu_dir)!r}); run in-process")
+        from .fmu_adapter import scene_fmu_simulation
+
+        return scene_fmu_simulation(scene, fmu_dir, state)
     if state is None:
         return build_simulation(scene)
     comps = Components(state["domain"], state["material"], build_mechanics_params(scene), build_flow_params(scene))
