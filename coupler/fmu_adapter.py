@@ -436,7 +436,8 @@ def open_fmu_pair(directory: str | Path, **kwargs: Any) -> tuple[FmuComponent, F
     files = _fmu_files(Path(directory))
     missing = [str(p) for p in files.values() if not p.exists()]
     if missing:
-        raise FileNotFoundError(f"FMU folder {directory}: missing {', '.join(missing)}")
+        raise FmuError(f"FMU folder {directory}: missing {', '.join(missing)} "
+                       "(write them with: tdfrac export-fmu SCENE --all --out DIR)")
     mech = FmuComponent(files["mechanics"], **kwargs)
     try:
         flow = FmuComponent(files["flow"], **kwargs)
