@@ -34,6 +34,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import ctypes
+import functools
 import itertools
 import shutil
 import sys
@@ -235,10 +236,24 @@ class FmuComponent:
     def n_cells(self) -> int:
         return self._n_cells
 
-    @property
+    @functools.cached_property
     def spec(self) -> ComponentSpec:
         """The component spec bundled in the FMU (mesh, material, parameters)."""
         return ComponentSpec.load(self._unzip / "resources" / DATA_DIR / SPEC_FILE)
+
+    # read-only attributes of the in-process solvers, for code that inspects them
+    @property
+    def params(self) -> Any:
+        """The component's parameters (``MechanicsParams`` or ``FlowParams``) as exported."""
+        return self.spec.mechanics if self.name == "mechanics" else self.spec.flow
+
+    @property
+    def domain(self) -> Any:
+        return self.spec.domain
+
+    @property
+    def material(self) -> Any:
+        return self.spec.material
 
     # -- data exchange ---------------------------------------------------------------------
     def set(self, name: str, values: Any) -> None:
