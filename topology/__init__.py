@@ -87,14 +87,16 @@ def _first(obj: Any, keys: tuple[str, ...], default: Any = None) -> Any:
     return default
 
 
-def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False) -> TopologySettings | None:
+def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
+                        insitu_compressive: bool = False) -> TopologySettings | None:
     """:class:`TopologySettings` from the scene's ``topology`` and ``fault`` sections.
 
     Keys of ``topology`` (SI values): ``enabled``, ``fracture_energy`` [J/m²], ``rho0``,
     ``alpha_f``, ``permeability_contrast`` (or ``k_f`` / ``permeability_f`` [m²]),
     ``inclusion_diameter`` [m], ``nucleation_fraction``, ``calibration``,
     ``prestress_follows_damage`` (default: true when there is an in-situ stress),
-    ``unilateral`` (no nucleation where tr e ≤ 0), ``max_inner_iterations``, and ``refinement``
+    ``unilateral`` (no nucleation where tr e ≤ 0; default: on when damaged cells shed a
+    compressive in-situ stress, see docs/topology.md), ``max_inner_iterations``, and ``refinement``
     with ``enabled``, ``size`` [m],
     ``radius`` [m], ``max_cells``. δ is ``fault.width`` (or ``topology.delta``).
     """
@@ -122,7 +124,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False) -> Topology
         "calibration": float(_get(topo, "calibration", CALIBRATION_C)),
         "prestress_follows_damage": bool(_get(topo, "prestress_follows_damage", insitu_nonzero)),
         "max_inner_iterations": int(_get(topo, "max_inner_iterations", 400)),
-        "unilateral": bool(_get(topo, "unilateral", False)),
+        "unilateral": bool(_get(topo, "unilateral", insitu_compressive)),
         "refinement": refinement,
     }
     if kw["permeability_f"] is not None:
@@ -153,7 +155,9 @@ def build_controller(scene: Any, sim: Any, *, log: Any = None) -> TopologyContro
         s0v = _get(scene, "insitu_stress", None)
         s0 = None if s0v is None else np.asarray(_insitu_tuple(s0v), dtype=float)
     nonzero = s0 is not None and bool(np.any(s0 != 0))
-    settings = settings_from_scene(scene, insitu_nonzero=nonzero)
+    follows = bool(params.prestress_follows_damage) if params is not None else nonzero
+    compressive = nonzero and follows and bool(np.any(np.asarray(s0)[..., :2] < 0))
+    settings = settings_from_scene(scene, insitu_nonzero=nonzero, insitu_compressive=compressive)
     if settings is None:
         return None
     if params is not None and settings.prestress_follows_damage != bool(params.prestress_follows_damage):

@@ -53,7 +53,7 @@ problem under a pressure scale the interpolation is exact.
 κ ↔ G_c
 -------
 ``κ_δ = c G_c/δ`` with the constant :data:`CALIBRATION_C`, calibrated once against
-Griffith's p_c = √(E′G_c/(πa)) (see ``docs/topology-calibration.md``).
+Griffith's p_c = √(E′G_c/(πa)) (see ``docs/topology.md``).
 """
 
 from __future__ import annotations
@@ -91,7 +91,7 @@ __all__ = [
 #: crack half-length a = 16δ, domain 80a × 80a, tip element size δ/4, ρ0 = 1e-5,
 #: E = 10 GPa, ν = 1/3, α = α^f = 1. The sharp-crack asymptotics of physics.md §1.5(b)
 #: give 0.54 for the area criterion |ω*| = πδ²/4 used here and 2/π = 0.64 for a single point
-#: at r = δ/2; see docs/topology-calibration.md.
+#: at r = δ/2; see docs/topology.md.
 CALIBRATION_C: float = 0.59
 
 Array = NDArray[np.float64]
