@@ -70,7 +70,7 @@ def test_intact_optimum_lies_between_bound_and_classical_L(footing_scan):
 @pytest.mark.parametrize("scale", [0.1, 0.25, 0.4])
 def test_anderson_restores_convergence_below_the_bound(cases, scale):
     o = _footing(cases, scale, acceleration="anderson")
-    # AA(5): measured 47 / 22 / 15 iterations where the plain split diverges (0.1, 0.25)
+    # AA(5): measured 37 / 17 / 13 iterations where the plain split diverges (0.1, 0.25)
     # or stalls (0.4); the cap of 400 would take a contraction of 0.955 per iteration
     assert o.converged, f"s={scale}: {o.iterations} it."
     assert o.iterations < 100
