@@ -29,7 +29,9 @@ class FlowParams:
     stabilisation: Literal["cellwise", "global"] = "cellwise"
     stabilisation_scale: float = 1.0
     bulk_modulus: Literal["3d", "2d", "oedometric"] = "3d"
-    #: Aguilar et al. perturbation β(∇∂_t p, ∇q), β = factor · h²/(4(λ+2μ)); 0 = off
+    #: Aguilar et al. perturbation β(∇∂_t p, ∇q), β = factor · h²/(4ρ(λ+2μ)) with h the
+    #: longest edge of the cell (so on right triangles factor 0.5 is the 1D value of
+    #: Aguilar et al.); 0 = off. In damaged cells β grows like 1/ρ0.
     pressure_stabilisation: float = 0.0
 
     def __post_init__(self) -> None:
