@@ -8,11 +8,17 @@ coupler (Anderson acceleration) runs
 * through FMUs: :func:`fmu.export.export_all`, then :func:`coupler.fmu_adapter.open_fmu_pair`
   and :func:`coupler.fmu_adapter.fmu_simulation` (FMI 2 and/or FMI 3).
 
-Reported per path: export and load times (one-off), initialisation, stepping time, the
-stepping ratio FMU / in-process (target ≤ 1.15), the time spent in the adapter's FMI calls
-other than ``doStep`` (transfers and state handling), the iteration counts and the largest
-relative field difference. Each path runs ``--repeat`` times, alternating, and the minimum
-is kept (the machine is shared; timings are noisy).
+Two scenarios: ``plain`` (fixed material: after the first step every coupling iteration is
+two back-substitutions with reused factorisations, the lightest possible compute) and
+``damage`` (a damaged band widens between steps through ``set_cell_inputs``, as the topology
+controller does on a fixed mesh, so both components refactorise every step).
+
+Reported per path: export and load times (one-off), initialisation, stepping time (wall and
+process CPU), the stepping ratio FMU / in-process (target ≤ 1.15), the time spent in the
+adapter's FMI calls other than ``doStep`` (transfers and state handling), the iteration
+counts and the largest relative field difference. Each path runs ``--repeat`` times, order
+alternated, and the minimum is kept (the machine is shared; timings are noisy). BLAS runs
+single-threaded (``--threads``) so that other jobs on the machine do not oversubscribe it.
 
 Usage::
 
@@ -20,6 +26,14 @@ Usage::
 """
 
 from __future__ import annotations
+
+import os
+import sys
+
+if __name__ == "__main__":  # before numpy is imported
+    _threads = sys.argv[sys.argv.index("--threads") + 1] if "--threads" in sys.argv else "1"
+    for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, _threads)
 
 import argparse
 import csv
@@ -69,18 +83,33 @@ class Run:
     path: str
     init: float
     steps: float
+    steps_cpu: float
     iterations: list[int]
     fields: dict[str, np.ndarray]
     fmi_calls: dict[str, float] = field(default_factory=dict)
 
 
-def _run_in_process(spec: ComponentSpec, coupling: CouplingSettings, dt: float, n_steps: int) -> Run:
+def damage_schedule(spec: ComponentSpec):
+    """``on_step`` callback widening a horizontal damaged band (ρ = 0.5) by one cell row per step."""
+    y = spec.domain.centroids[:, 1]
+    h = float(spec.domain.h_cells().min())
+
+    def on_step(sim: Simulation, report) -> None:
+        k = len(sim.reports)
+        rho = np.where(np.abs(y - 0.5) < k * h, 0.5, 1.0)
+        sim.set_cell_inputs(stiffness_factor=rho)
+
+    return on_step
+
+
+def _run_in_process(spec: ComponentSpec, coupling: CouplingSettings, dt: float, n_steps: int,
+                    on_step=None) -> Run:
     t0 = time.perf_counter()
     sim = Simulation.build(spec.domain, spec.material, spec.mechanics, spec.flow, coupling)
-    t1 = time.perf_counter()
-    sim.run(dt=dt, n_steps=n_steps)
-    t2 = time.perf_counter()
-    return Run("in-process", t1 - t0, t2 - t1, sim.iterations, {f: sim.field(f) for f in FIELDS})
+    t1, c1 = time.perf_counter(), time.process_time()
+    sim.run(dt=dt, n_steps=n_steps, on_step=on_step)
+    t2, c2 = time.perf_counter(), time.process_time()
+    return Run("in-process", t1 - t0, t2 - t1, c2 - c1, sim.iterations, {f: sim.field(f) for f in FIELDS})
 
 
 class _CallTimer:
@@ -113,19 +142,21 @@ class _CallTimer:
             setattr(FmuComponent, name, orig)
 
 
-def _run_fmu(folder: Path, version: int, coupling: CouplingSettings, dt: float, n_steps: int) -> tuple[Run, float]:
+def _run_fmu(folder: Path, version: int, coupling: CouplingSettings, dt: float, n_steps: int,
+             on_step=None) -> tuple[Run, float]:
     t0 = time.perf_counter()
     mech, flow = open_fmu_pair(folder)
     t1 = time.perf_counter()
     try:
         with _CallTimer() as timer:
             sim = fmu_simulation(mech, flow, coupling)
-            t2 = time.perf_counter()
+            t2, c2 = time.perf_counter(), time.process_time()
             timer.total.clear()
-            sim.run(dt=dt, n_steps=n_steps)
-            t3 = time.perf_counter()
+            sim.run(dt=dt, n_steps=n_steps, on_step=on_step)
+            t3, c3 = time.perf_counter(), time.process_time()
         fields = {f: sim.field(f) for f in FIELDS}
-        return Run(f"FMI {version}", t2 - t1, t3 - t2, sim.iterations, fields, dict(timer.total)), t1 - t0
+        return (Run(f"FMI {version}", t2 - t1, t3 - t2, c3 - c2, sim.iterations, fields, dict(timer.total)),
+                t1 - t0)
     finally:
         mech.close()
         flow.close()
@@ -155,20 +186,52 @@ def machine_info() -> dict[str, str]:
     return info
 
 
+def _measure(spec, exports, versions, coupling, args, on_step):
+    best: dict[str, Run] = {}
+    best_cpu: dict[str, float] = {}
+    load_time: dict[int, float] = {}
+    for r in range(args.repeat):
+        order = ["in-process", *versions]
+        runs = []
+        for what in (order if r % 2 == 0 else order[::-1]):  # alternate the order between repeats
+            if what == "in-process":
+                runs.append(_run_in_process(spec, coupling, args.dt, args.steps, on_step))
+                continue
+            run, load = _run_fmu(exports[what].mechanics.parent, what, coupling, args.dt, args.steps, on_step)
+            runs.append(run)
+            load_time[what] = min(load, load_time.get(what, np.inf))
+        for run in runs:
+            print(f"  repeat {r + 1}: {run.path:10s} init {run.init:6.2f} s, steps {run.steps:7.2f} s wall, "
+                  f"{run.steps_cpu:7.2f} s CPU, iterations {run.iterations}", flush=True)
+            if run.path not in best or run.steps < best[run.path].steps:
+                best[run.path] = run
+            best_cpu[run.path] = min(run.steps_cpu, best_cpu.get(run.path, np.inf))
+    return best, best_cpu, load_time
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=99, help="cells per side (nodes = (n+1)^2)")
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--dt", type=float, default=2.0, help="time step [s]")
     ap.add_argument("--fmi", type=int, nargs="+", default=[2, 3], choices=[2, 3])
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--scenario", nargs="+", default=["plain", "damage"], choices=["plain", "damage"])
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--threads", default="1", help="BLAS threads (set before numpy is imported)")
     ap.add_argument("--out", type=Path, default=None, help="folder for fmu-benchmark.md/.csv")
+    ap.add_argument("--from-csv", type=Path, default=None,
+                    help="only re-render fmu-benchmark.md in --out from an earlier fmu-benchmark.csv")
     args = ap.parse_args(argv)
+    if args.from_csv is not None:
+        rows, info = rows_from_csv(args.from_csv)
+        write_report(args.out or args.from_csv.parent, rows, info, args)
+        return
 
     spec = make_spec(args.n)
     coupling = CouplingSettings()
     print(f"mesh: {spec.n_nodes} nodes, {spec.n_cells} cells; {args.steps} steps of {args.dt} s", flush=True)
     tmp = Path(tempfile.mkdtemp(prefix="tdfrac_bench_"))
+    rows = []
     try:
         exports, export_time, sizes = {}, {}, {}
         for v in args.fmi:
@@ -177,43 +240,58 @@ def main(argv: list[str] | None = None) -> None:
             export_time[v] = time.perf_counter() - t
             sizes[v] = (exports[v].mechanics.stat().st_size + exports[v].flow.stat().st_size) / 1e6
             print(f"FMI {v}: export {export_time[v]:.1f} s, {sizes[v]:.1f} MB", flush=True)
-        best: dict[str, Run] = {}
-        load_time: dict[int, float] = {}
-        for r in range(args.repeat):
-            runs = [_run_in_process(spec, coupling, args.dt, args.steps)]
-            for v in args.fmi:
-                run, load = _run_fmu(exports[v].mechanics.parent, v, coupling, args.dt, args.steps)
-                runs.append(run)
-                load_time[v] = min(load, load_time.get(v, np.inf))
-            for run in runs:
-                print(f"  repeat {r + 1}: {run.path:10s} init {run.init:6.2f} s, steps {run.steps:7.2f} s, "
-                      f"iterations {run.iterations}", flush=True)
-                if run.path not in best or run.steps < best[run.path].steps:
-                    best[run.path] = run
+        for scenario in args.scenario:
+            print(f"scenario {scenario}", flush=True)
+            on_step = damage_schedule(spec) if scenario == "damage" else None
+            best, best_cpu, load_time = _measure(spec, exports, args.fmi, coupling, args, on_step)
+            ref = best["in-process"]
+            for name, run in best.items():
+                v = None if name == "in-process" else int(name.split()[-1])
+                diff = max(float(np.max(np.abs(run.fields[f] - ref.fields[f])) / np.max(np.abs(ref.fields[f])))
+                           for f in FIELDS)
+                fmi_other = sum(t for k, t in run.fmi_calls.items() if k != "do_step")
+                rows.append({
+                    "scenario": scenario, "path": name, "nodes": spec.n_nodes, "cells": spec.n_cells,
+                    "steps": args.steps, "iterations": sum(run.iterations),
+                    "same_iterations": run.iterations == ref.iterations, "max_rel_field_diff": diff,
+                    "export_s": export_time.get(v, 0.0) if v else 0.0,
+                    "fmu_size_MB": sizes.get(v, 0.0) if v else 0.0, "load_s": load_time.get(v, 0.0) if v else 0.0,
+                    "init_s": run.init, "steps_s": run.steps, "ratio_steps": run.steps / ref.steps,
+                    "steps_cpu_s": best_cpu[name], "ratio_steps_cpu": best_cpu[name] / best_cpu["in-process"],
+                    "ratio_init_plus_steps": (run.init + run.steps) / (ref.init + ref.steps),
+                    "fmi_transfer_state_s": fmi_other,
+                    "fmi_transfer_state_ms_per_iteration": 1e3 * fmi_other / max(sum(run.iterations), 1),
+                    "ms_per_iteration": 1e3 * run.steps / max(sum(run.iterations), 1),
+                })
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-
-    ref = best["in-process"]
-    rows = []
-    for name, run in best.items():
-        v = None if name == "in-process" else int(name.split()[-1])
-        diff = max(float(np.max(np.abs(run.fields[f] - ref.fields[f])) / np.max(np.abs(ref.fields[f])))
-                   for f in FIELDS)
-        fmi_other = sum(t for k, t in run.fmi_calls.items() if k != "do_step")
-        rows.append({
-            "path": name, "nodes": spec.n_nodes, "cells": spec.n_cells, "steps": args.steps,
-            "iterations": sum(run.iterations), "same_iterations": run.iterations == ref.iterations,
-            "max_rel_field_diff": diff, "export_s": export_time.get(v, 0.0) if v else 0.0,
-            "fmu_size_MB": sizes.get(v, 0.0) if v else 0.0, "load_s": load_time.get(v, 0.0) if v else 0.0,
-            "init_s": run.init, "steps_s": run.steps, "ratio_steps": run.steps / ref.steps,
-            "ratio_init_plus_steps": (run.init + run.steps) / (ref.init + ref.steps),
-            "fmi_transfer_state_s": fmi_other,
-            "fmi_transfer_state_ms_per_iteration": 1e3 * fmi_other / max(sum(run.iterations), 1),
-        })
     for row in rows:
         print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()})
     if args.out is not None:
         write_report(args.out, rows, machine_info(), args)
+
+
+def rows_from_csv(path: Path) -> tuple[list[dict], dict[str, str]]:
+    """Rows and machine info of a ``fmu-benchmark.csv`` (numbers parsed back)."""
+    rows, info = [], {}
+    with path.open() as fh:
+        for rec in csv.DictReader(fh):
+            row: dict = {}
+            for k, v in rec.items():
+                if k.startswith("machine_"):
+                    info[k[len("machine_"):]] = v
+                elif v in ("True", "False"):
+                    row[k] = v == "True"
+                else:
+                    try:
+                        row[k] = int(v)
+                    except ValueError:
+                        try:
+                            row[k] = float(v)
+                        except ValueError:
+                            row[k] = v
+            rows.append(row)
+    return rows, info
 
 
 def write_report(out: Path, rows: list[dict], info: dict[str, str], args: argparse.Namespace) -> None:
@@ -226,38 +304,60 @@ def write_report(out: Path, rows: list[dict], info: dict[str, str], args: argpar
         for row in rows:
             w.writerow({**row, **{f"machine_{k}": v for k, v in info.items()}})
     fmt = lambda x: f"{x:.3g}" if isinstance(x, float) else str(x)  # noqa: E731
-    table = ["| path | steps [s] | ratio (steps) | ratio (init+steps) | init [s] | load [s] | export [s] | "
-             "FMU size [MB] | FMI set/get/state [ms/iteration] | iterations | same iterations | max rel. diff |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    table = ["| scenario | path | steps, wall [s] | ratio (wall) | steps, CPU [s] | ratio (CPU) | "
+             "wall per iteration [ms] | FMI set/get/state [ms/iteration] | ratio (init+steps) | init [s] | load [s] | "
+             "export [s] | FMU size [MB] | iterations | same iterations | max rel. diff |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         table.append("| " + " | ".join(fmt(r[k]) for k in (
-            "path", "steps_s", "ratio_steps", "ratio_init_plus_steps", "init_s", "load_s", "export_s",
-            "fmu_size_MB", "fmi_transfer_state_ms_per_iteration", "iterations", "same_iterations",
-            "max_rel_field_diff")) + " |")
+            "scenario", "path", "steps_s", "ratio_steps", "steps_cpu_s", "ratio_steps_cpu", "ms_per_iteration",
+            "fmi_transfer_state_ms_per_iteration", "ratio_init_plus_steps", "init_s", "load_s", "export_s",
+            "fmu_size_MB", "iterations", "same_iterations", "max_rel_field_diff")) + " |")
     machine = "\n".join(f"* {k}: {v}" for k, v in info.items())
-    worst = max(r["ratio_steps"] for r in rows)
+    summary = "\n".join(
+        f"* **{r['scenario']}, {r['path']}: {r['ratio_steps']:.2f}× wall, {r['ratio_steps_cpu']:.2f}× CPU**"
+        for r in rows if r["path"] != "in-process")
     text = f"""# FMU overhead benchmark
 
 Produced by `python benchmarks/fmu_overhead.py --n {args.n} --steps {args.steps} --dt {args.dt} --fmi \
-{' '.join(map(str, args.fmi))} --repeat {args.repeat} --out docs` (issue 5). Raw numbers: `fmu-benchmark.csv`.
+{' '.join(map(str, args.fmi))} --scenario {' '.join(args.scenario)} --repeat {args.repeat} --out docs`
+(issue 5). Raw numbers: `fmu-benchmark.csv`.
 
 Scene: loaded, top-drained square, log-normal permeability, {rows[0]['nodes']} nodes and {rows[0]['cells']}
-cells (P1), {args.steps} coupled steps, fixed-stress split with Anderson acceleration. The FMU runs drive the
+cells (P1), {args.steps} coupled steps, fixed-stress split with Anderson acceleration. Scenario *plain*:
+fixed material, factorisations reused after the first step (lightest compute per iteration); scenario
+*damage*: a damaged band (ρ = 0.5) widens by one cell row per step through `set_cell_inputs` (what the
+topology controller does on a fixed mesh), so both components refactorise every step. The FMU runs drive the
 same `SplitCoupler` over two `FmuComponent`s (fmpy low-level API, raw ctypes transfers into persistent numpy
 buffers, `get/setFMUstate` rollback at every iteration, one serialised state per component and step).
 
-**Worst stepping ratio FMU / in-process: {worst:.3f}** (target ≤ 1.15). Times are the minimum over
-{args.repeat} alternating repeats on a shared machine; expect ±10–30 % noise on absolute times.
+Stepping time FMU / in-process (target ≤ 1.15):
+
+{summary}
+
+Times are the minimum over {args.repeat} repeats (order alternated) on a shared 2-core machine with
+other jobs running, BLAS single-threaded: wall times carry ±10–30 % noise; the CPU time of this
+process is the steadier measure.
 
 {chr(10).join(table)}
 
-* *steps*: wall time of `Simulation.run`; *init*: components set up and the initial stress handed over
+* *steps*: wall and process CPU time of `Simulation.run`; *init*: components set up and the initial stress handed over
   (`Simulation.build` / `fmu_simulation`); *load*: unzip, read the model description, instantiate
   (FMU only, one-off); *export*: `export_all` of both FMUs and the SSP (one-off).
 * *FMI set/get/state*: wall time inside the adapter's `set`, `get`, `get_state` and `set_state` (value
   transfers and FMU-state handling) per coupling iteration; `doStep` (the solves) is excluded.
 * FMI 2 exchanges fields as one Real scalar per entry, so its model description lists every entry
   (export and load grow with the mesh); FMI 3 uses one array per field.
+
+Where the extra time goes: every coupling iteration moves the flow inputs (σ̄ on cells, the pressure
+iterate on nodes) in, the pressure out, the pressure into the mechanics and σ̄ out, about 40 000 values
+in and 30 000 out at this mesh size. pythonfmu's and pythonfmu3's native layers hand each call's values
+to Python as lists (one float object per value, plus one int per value reference in FMI 2), which the
+facade converts to numpy and back. That cost (column *FMI set/get/state*) does not depend on the
+solver work, so the ratio is largest when an iteration is cheapest (*plain*: two back-substitutions
+with reused factorisations) and approaches 1 as the work per iteration grows (*damage*: refactorisation
+every step). Rollback itself is cheap: a live FMU-state handle is restored at every iteration and
+serialised only when a snapshot leaves the adapter.
 
 Machine:
 

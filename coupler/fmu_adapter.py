@@ -8,11 +8,11 @@ between steps run unchanged on FMUs:
 * **transfers** go through persistent numpy buffers and value-reference arrays, handed to
   ``fmi2GetReal``/``fmi2SetReal`` (``fmi3GetFloat64``/``fmi3SetFloat64``) as ctypes
   pointers — no Python lists on the master side;
-* **rollback**: ``get_state`` takes an FMU state (``fmi2GetFMUstate``) and serialises it, so
-  the returned :class:`~components.interface.ComponentState` is a self-contained deep copy
-  that can be pickled or restored in another process; ``set_state`` restores it with
-  ``fmi2SetFMUstate``. The live FMU-state handles of the last few snapshots are kept, so
-  rolling back repeatedly to the start of a step does not deserialise;
+* **rollback**: ``get_state`` takes an FMU state (``fmi2GetFMUstate``, a deep copy inside the
+  FMU) and wraps it in a :class:`~components.interface.ComponentState` whose
+  ``fmu_state`` field serialises it (``fmi2SerializeFMUstate``) the first time the snapshot
+  is pickled, copied or read — so it can be restored in another process — while a
+  rollback within the step uses the live handle (``fmi2SetFMUstate``, no serialisation);
 * inputs are validated like the in-process components (shape, finiteness, bounds) and
   raise :class:`~components.interface.InputError` before reaching the FMU.
 
@@ -54,7 +54,8 @@ from fmu.bundle import DATA_DIR, SPEC_FILE, load_build_info
 from fmu.naming import fmi_fields, variable_from_dict
 from fmu.spec import ComponentSpec
 
-__all__ = ["FmuComponent", "FmuError", "fmu_simulation", "open_fmu_pair", "scene_fmu_simulation"]
+__all__ = ["FmuComponent", "FmuError", "SerializedFmuState", "fmu_simulation", "open_fmu_pair",
+           "scene_fmu_simulation"]
 
 
 class FmuError(RuntimeError):
@@ -89,6 +90,53 @@ class _Transfer:
         return self.buf.reshape(self.ncomp, self.size).T.reshape(self.shape).copy()
 
 
+class SerializedFmuState:
+    """The serialised bytes of an FMU state, produced on first use (array-like, uint8).
+
+    Behaves as a read-only uint8 array for ``np.asarray``, ``copy()``, ``tobytes()`` and
+    pickling; all of them serialise the state once (``fmi2SerializeFMUstate``) and keep the
+    bytes, so the snapshot stays valid after the FMU or its state handle is gone.
+    """
+
+    __slots__ = ("__weakref__", "_data", "_owner", "_token")
+
+    def __init__(self, owner: FmuComponent, token: str) -> None:
+        self._owner: FmuComponent | None = owner
+        self._token = token
+        self._data: NDArray[np.uint8] | None = None
+
+    def materialize(self) -> NDArray[np.uint8]:
+        if self._data is None:
+            if self._owner is None:
+                raise FmuError("FMU state snapshot lost its FMU before being serialised")
+            raw = self._owner._serialize(self._token)
+            self._data = np.frombuffer(raw, dtype=np.uint8)
+            self._owner = None
+        return self._data
+
+    def __array__(self, dtype: Any = None, copy: bool | None = None) -> NDArray[Any]:
+        data = self.materialize()
+        if dtype is not None:
+            data = data.astype(dtype, copy=False)
+        return data.copy() if copy else data
+
+    def copy(self) -> NDArray[np.uint8]:
+        return self.materialize().copy()
+
+    def tobytes(self) -> bytes:
+        return self.materialize().tobytes()
+
+    def __len__(self) -> int:
+        return int(self.materialize().size)
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (np.array, (self.materialize(),))
+
+    def __repr__(self) -> str:
+        state = "pending" if self._data is None else f"{self._data.size} bytes"
+        return f"SerializedFmuState({state})"
+
+
 class FmuComponent:
     """A tdfrac FMU (FMI 2 or 3) behind the :class:`~components.interface.Component` interface.
 
@@ -115,7 +163,7 @@ class FmuComponent:
         self._fmu: Any = None
         self._fatal = False
         self._log: collections.deque[str] = collections.deque(maxlen=40)
-        self._states: collections.OrderedDict[str, Any] = collections.OrderedDict()
+        self._states: collections.OrderedDict[str, tuple[Any, Any]] = collections.OrderedDict()
         self._keep = max(1, int(keep_states))
         try:
             md = read_model_description(str(self._unzip), validate=False)
@@ -151,11 +199,8 @@ class FmuComponent:
         return out
 
     def _block_vrs(self, names: list[str]) -> NDArray[np.int64]:
-        first = self._vr[names[0]]
-        vrs = first + np.arange(len(names), dtype=np.int64)
-        if self._vr[names[-1]] != vrs[-1]:  # not one contiguous block: look every name up
-            vrs = np.asarray([self._vr[n] for n in names], dtype=np.int64)
-        return vrs
+        """Value references of the scalars of one field (looked up once, at load)."""
+        return np.fromiter((self._vr[n] for n in names), dtype=np.int64, count=len(names))
 
     def _instantiate(self, md: Any, instance_name: str, logging_on: bool) -> None:
         if self.fmi_version == 2:
@@ -308,14 +353,20 @@ class FmuComponent:
 
     # -- state ------------------------------------------------------------------------------------
     def get_state(self) -> ComponentState:
-        """Serialised FMU state wrapped in a ComponentState (a deep copy, picklable)."""
+        """The FMU state wrapped in a ComponentState: an immutable snapshot, picklable.
+
+        The FMU-state handle is itself a deep copy inside the FMU; its serialised bytes
+        (``fields["fmu_state"]``, a :class:`SerializedFmuState`) are produced only when the
+        snapshot leaves this adapter — pickled, copied, turned into an array, restored
+        elsewhere — or before the handle is freed, so a coupler that only rolls back within a
+        step never pays for serialisation.
+        """
         handle = self._call(self._fmu.getFMUState)
-        data = self._call(self._fmu.serializeFMUState, handle)
         token = uuid.uuid4().hex
-        self._remember(token, handle)
+        lazy = SerializedFmuState(self, token)
+        self._remember(token, handle, lazy)
         return ComponentState(
-            component=self.name, time=self._time,
-            fields={"fmu_state": np.frombuffer(data, dtype=np.uint8).copy()},
+            component=self.name, time=self._time, fields={"fmu_state": lazy},
             extra={"fmi_version": self.fmi_version, "mesh_sha256": self.mesh_sha256, "token": token},
         )
 
@@ -329,22 +380,38 @@ class FmuComponent:
         if extra.get("mesh_sha256") != self.mesh_sha256 or extra.get("fmi_version") != self.fmi_version:
             raise InputError(f"{self.name}.set_state: state is for another mesh or FMI version")
         token = str(extra.get("token", ""))
-        handle = self._states.get(token)
-        if handle is None:
+        entry = self._states.get(token)
+        if entry is None:
             data = np.ascontiguousarray(state.fields["fmu_state"], dtype=np.uint8).tobytes()
             deser = self._fmu.deSerializeFMUstate if self.fmi_version == 2 else self._fmu.deserializeFMUState
             handle = self._call(deser, data)
-            self._remember(token or uuid.uuid4().hex, handle)
+            self._remember(token or uuid.uuid4().hex, handle, None)
         else:
+            handle = entry[0]
             self._states.move_to_end(token)
         self._call(self._fmu.setFMUState, handle)
         self._time = float(state.time)
 
-    def _remember(self, token: str, handle: Any) -> None:
-        self._states[token] = handle
+    def _serialize(self, token: str) -> bytes:
+        entry = self._states.get(token)
+        if entry is None or self._fmu is None:
+            raise FmuError(f"{self.name}: FMU state {token[:8]} is no longer held by the FMU")
+        return bytes(self._call(self._fmu.serializeFMUState, entry[0]))
+
+    def _remember(self, token: str, handle: Any, lazy: SerializedFmuState | None) -> None:
+        self._states[token] = (handle, None if lazy is None else weakref.ref(lazy))
         while len(self._states) > self._keep:
-            _, old = self._states.popitem(last=False)
+            old_token, (old, ref) = next(iter(self._states.items()))
+            self._settle(ref)
+            del self._states[old_token]
             self._call(self._fmu.freeFMUState, old)
+
+    @staticmethod
+    def _settle(ref: weakref.ref[SerializedFmuState] | None) -> None:
+        """Serialise a still-referenced snapshot before its FMU-state handle is freed."""
+        lazy = ref() if ref is not None else None
+        if lazy is not None:
+            lazy.materialize()
 
     # -- life cycle -------------------------------------------------------------------------------
     def close(self) -> None:
@@ -352,7 +419,12 @@ class FmuComponent:
         fmu, self._fmu = self._fmu, None
         if fmu is not None and getattr(self, "_instantiated", False):
             if not self._fatal:
-                for handle in self._states.values():
+                self._fmu = fmu  # snapshots still referenced get their bytes before the states go
+                for _, ref in self._states.values():
+                    with contextlib.suppress(Exception):
+                        self._settle(ref)
+                self._fmu = None
+                for handle, _ in self._states.values():
                     with contextlib.suppress(Exception):  # best effort while closing
                         fmu.freeFMUState(handle)
             self._states.clear()

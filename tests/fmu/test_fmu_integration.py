@@ -309,3 +309,27 @@ def test_fmu_error_carries_the_python_traceback_and_the_instance_closes_cleanly(
     with pytest.raises(FmuError, match="unusable"):
         comp.get("pressure")
     comp.close()  # no terminate after a fatal error: must not crash
+
+
+@VERSIONS
+def test_snapshots_outlive_their_fmu_state_handles_and_the_fmu(case, exported, version):
+    """Serialisation is deferred, but a snapshot stays valid after eviction and after close."""
+    flow = FmuComponent(exported[version].flow, keep_states=2)
+    flow.setup(0.0)
+    flow.set("mean_total_stress", -1e4)
+    first = flow.get_state()
+    p0 = flow.get("pressure")
+    for k in range(4):  # more snapshots than handles kept: `first` is serialised on eviction
+        flow.do_step(k * DT, DT)
+        flow.get_state()
+    moved = pickle.loads(pickle.dumps(first))
+    flow.set_state(moved)
+    np.testing.assert_array_equal(flow.get("pressure"), p0)
+    flow.do_step(0.0, DT)
+    kept = flow.get_state()
+    p1 = flow.get("pressure")
+    flow.close()  # `kept` is serialised before its handle is freed
+    with FmuComponent(exported[version].flow) as again:
+        again.setup(0.0)
+        again.set_state(pickle.loads(pickle.dumps(kept)))
+        np.testing.assert_array_equal(again.get("pressure"), p1)
