@@ -208,6 +208,9 @@ def test_missing_topology_controller_is_a_clear_failure(tmp_path: Path, monkeypa
     assert "topology controller not available" in capsys.readouterr().err
 
 
-def test_fmu_backend_is_reported_as_unavailable(tmp_path: Path) -> None:
-    with pytest.raises(RunFailed, match="FMU backend not available"):
+def test_missing_fmus_fail_the_run_with_the_export_command(tmp_path: Path) -> None:
+    from coupler.fmu_adapter import FmuError
+
+    # a RuntimeError: the CLI turns it into exit code 1 with this message
+    with pytest.raises(FmuError, match=r"missing .*mechanics\.fmu.*tdfrac export-fmu"):
         run(load_scene(TERZAGHI, ["time.steps=2", *QUIET]), tmp_path, fmu_dir=tmp_path / "fmus")
