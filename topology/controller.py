@@ -112,7 +112,7 @@ class RefinementSettings:
 
     #: refine at all; False on fixed meshes (FMUs): use a pre-refined band instead
     enabled: bool = True
-    #: target longest edge near the tip [m]; None: d/4 (d the inclusion diameter)
+    #: target longest edge near the tip [m]; None: δ/4 (the calibration's resolution)
     size: float | None = None
     #: refinement radius around the cells about to be nucleated [m]; None: 4d
     radius: float | None = None
@@ -154,6 +154,8 @@ class TopologySettings:
     calibration: float = CALIBRATION_C
     #: the in-situ stress of a damaged cell is scaled by ρ (ζ = ρ, physics.md §1.3b)
     prestress_follows_damage: bool = False
+    #: one inclusion per connected part of ω* that alone reaches A_n (each tip, each branch)
+    per_front: bool = True
     #: unilateral gate: no nucleation where the strain is volumetrically compressive (tr e ≤ 0),
     #: i.e. ahead of a closed crack; off in the seed's model
     unilateral: bool = False
@@ -441,6 +443,27 @@ def critical_load_factor(coefficients: tuple[Array, Array, Array], kappa: float 
     return hi
 
 
+def _components(mesh: Any, mask: NDArray[np.bool_]) -> tuple[int, NDArray[np.int64]]:
+    """Connected parts (cells sharing an edge) of the cells in ``mask``; label −1 outside."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    f2t = mesh.f2t
+    inner = (f2t[1] >= 0)
+    a, b = f2t[0, inner], f2t[1, inner]
+    keep = mask[a] & mask[b]
+    idx = np.flatnonzero(mask)
+    if idx.size == 0:
+        return 0, -np.ones(mask.size, dtype=np.int64)
+    local = -np.ones(mask.size, dtype=np.int64)
+    local[idx] = np.arange(idx.size)
+    g = coo_matrix((np.ones(int(keep.sum())), (local[a[keep]], local[b[keep]])), shape=(idx.size, idx.size))
+    n, lab = connected_components(g, directed=False)
+    label = -np.ones(mask.size, dtype=np.int64)
+    label[idx] = lab
+    return int(n), label
+
+
 def fault_mask(centroids: ArrayLike, *, center: Sequence[float], length: float, width: float,
                angle_deg: float = 0.0, shape: str = "stadium") -> NDArray[np.bool_]:
     """Cells of a straight fault of ``length`` and ``width`` δ (centroid test).
@@ -640,7 +663,7 @@ class TopologyController:
                 td, star = self._refine_ahead(td)
                 if _area_of(star, self.simulation.domain.areas) < s.nucleation_area:
                     break
-            beta, omega = select_beta(td, self.simulation.domain.areas, s.nucleation_area)
+            beta, omega = self._select(td, star)
             new.append(self._nucleate(omega, beta, float(td[star].min()), it))
             changed = True
         else:
@@ -782,6 +805,24 @@ class TopologyController:
         self._log(f"topology: t = {ev.time:.6g} s, p = {ev.pressure:.6g} Pa: nucleated {cells.size} cells, "
                   f"{ev.area:.4g} m², β = {beta:.4f}")
         return ev
+
+    def _select(self, td: Array, star: NDArray[np.bool_]) -> tuple[float, NDArray[np.bool_]]:
+        """ω^β: one inclusion per connected part of ω* that alone reaches A_n (one per active
+        tip or branch), else one inclusion in all of ω* (seed eq. 44)."""
+        areas = self.simulation.domain.areas
+        target = self.settings.nucleation_area
+        if self.settings.per_front:
+            n, label = _components(self.simulation.domain.mesh, star)
+            big = [i for i in range(n) if areas[label == i].sum() >= target]
+            if len(big) > 1:
+                omega = np.zeros_like(star)
+                betas = []
+                for i in big:
+                    b, m = select_beta(np.where(label == i, td, np.inf), areas, target)
+                    omega |= m
+                    betas.append(b)
+                return float(min(betas)), omega
+        return select_beta(td, areas, target)
 
     def _accepts(self, name: str) -> bool:
         sim = self.simulation

@@ -1,10 +1,10 @@
 r"""Crack-tip mesh refinement and field transfer (seed Algorithm 1, line 6).
 
 Before each nucleation the controller asks :func:`refine_around` to refine the cells within
-``radius`` (default 4d) of the cells about to be nucleated (the active crack tips) until
-their longest edge is ≤ ``size`` (default d/4, d the inclusion diameter, so a ball of
-diameter d spans about four cells), whenever a coarser cell lies within ``trigger``
-(default 1.5d) of them. Refinement is scikit-fem's conforming red-green-blue ``refined(marked)``,
+``radius`` (default 4d, d the inclusion diameter) of the cells about to be nucleated (the
+active crack tips) until their longest edge is ≤ ``size`` (default δ/4, the resolution at
+which κ_δ was calibrated and p_c is mesh-converged), whenever a coarser cell lies within
+``trigger`` (default 1.5d) of them. Refinement is scikit-fem's conforming red-green-blue ``refined(marked)``,
 so the new mesh is *nested*: every new cell lies inside one old cell (its parent) and every
 new vertex is an old vertex or lies on an old edge. Transfers are therefore exact:
 
@@ -248,7 +248,7 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
     """
     s = controller.settings
     rs = s.refinement
-    size = rs.size if rs.size is not None else s.diameter / 4.0
+    size = rs.size if rs.size is not None else s.delta / 4.0
     radius = rs.radius if rs.radius is not None else 4.0 * s.diameter
     trigger = rs.trigger if rs.trigger is not None else 1.5 * s.diameter
     sim = controller.simulation

@@ -146,7 +146,11 @@ def test_events_report_time_pressure_cells_area(grown):
     ctl, _, _ = grown
     assert ctl.events
     for ev in ctl.events:
-        assert ev.area <= ctl.settings.nucleation_area * (1 + 1e-12) or ev.cells.size == 1
+        for side in (-1, 1):  # one inclusion per front (tip) per iteration
+            part = np.sign(ev.centroids[:, 0]) == side
+            area = ctl.simulation.domain.areas[ev.cells[part]].sum() if ev.n_cells == ctl.simulation.domain.n_cells \
+                else ev.area
+            assert area <= ctl.settings.nucleation_area * (1 + 1e-12) or part.sum() <= 1
         assert ev.pressure > 0
         assert ev.time > 0
         assert ev.min_td < 0

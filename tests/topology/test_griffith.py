@@ -78,9 +78,12 @@ def test_critical_pressure_within_10_percent_of_griffith(runs, a):
     ctl = runs[a]
     lefm = CrackCase(a=a, delta=DELTA).lefm
     assert ctl.critical_pressure == pytest.approx(lefm, rel=0.10)
-    # one nucleation of at most πδ²/4 at the first event
+    # the first event: at most πδ²/4 per tip (one inclusion per front)
     assert ctl.events
-    assert ctl.events[0].area <= math.pi * DELTA**2 / 4
+    ev = ctl.events[0]
+    areas = ctl.simulation.domain.areas[ev.cells]
+    for side in (-1, 1):
+        assert areas[np.sign(ev.centroids[:, 0]) == side].sum() <= math.pi * DELTA**2 / 4
 
 
 def test_fitted_exponent(runs):

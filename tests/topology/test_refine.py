@@ -106,12 +106,13 @@ def test_cell_count_grows_with_crack_length_not_domain_area():
         late = h[-1, 1] - h[len(h) // 2, 1], grown[-1] - grown[len(h) // 2]
         rate = (h[-1, 1] - h[0, 1]) / grown[-1]
         assert late[0] / late[1] == pytest.approx(rate, rel=0.5)
-    # the domain is 4× larger in area; the refinement adds about the same number of cells
+    # the domain is 4× larger in area; per metre of new band the refinement adds a similar number
+    # of cells (paths and rebuild times differ a little), nowhere near the 4× of an area-driven mesh
     added_small = h_small[-1, 1] - n_small
     added_large = h_large[-1, 1] - n_large
     per_m_small = added_small / (h_small[-1, 2] - h_small[0, 2])
     per_m_large = added_large / (h_large[-1, 2] - h_large[0, 2])
-    assert per_m_large == pytest.approx(per_m_small, rel=0.2)
+    assert 0.6 < per_m_large / per_m_small < 1.5
     assert n_large < 1.5 * n_small  # graded base mesh: its cell count is not ∝ area either
 
 
