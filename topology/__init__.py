@@ -125,6 +125,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
         "prestress_follows_damage": bool(_get(topo, "prestress_follows_damage", insitu_nonzero)),
         "max_inner_iterations": int(_get(topo, "max_inner_iterations", 400)),
         "unilateral": bool(_get(topo, "unilateral", insitu_compressive)),
+        "insitu_in_derivative": bool(_get(topo, "insitu_in_derivative", False)),
         "refinement": refinement,
     }
     if kw["permeability_f"] is not None:

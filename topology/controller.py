@@ -152,8 +152,13 @@ class TopologySettings:
     nucleation_fraction: float = 1.0
     #: constant c of κ_δ = c·G_c/δ [-]
     calibration: float = CALIBRATION_C
-    #: the in-situ stress of a damaged cell is scaled by ρ (ζ = ρ, physics.md §1.3b)
+    #: the mechanics scales the in-situ stress of a damaged cell by ρ (ζ = ρ, physics.md §1.3b)
     prestress_follows_damage: bool = False
+    #: include the in-situ stress shed by the inclusion in D_T (ζ = ρ0 in physics.md §1.3b).
+    #: False (default) is seed eq. (39): the inclusion keeps σ0 and the in-situ stress acts on
+    #: D_T through the strain only; True adds −s0²/(2μ)-type terms that are the same at every
+    #: intact point and nucleate damage everywhere once |s0| ≳ √(2μκ_δ)
+    insitu_in_derivative: bool = False
     #: one inclusion per connected part of ω* that alone reaches A_n (each tip, each branch)
     per_front: bool = True
     #: unilateral gate: no nucleation where the strain is volumetrically compressive (tr e ≤ 0),
@@ -620,7 +625,8 @@ class TopologyController:
         s, mat = self.settings, self.simulation.material
         return topological_derivative_cells(
             strain, p_cell, lam=mat.lam, mu=mat.mu, alpha=mat.alpha, alpha_f=s.alpha_f, rho0=s.rho0,
-            insitu_stress=self._insitu, prestress_follows_damage=s.prestress_follows_damage)
+            insitu_stress=self._insitu,
+            prestress_follows_damage=s.prestress_follows_damage and s.insitu_in_derivative)
 
     def topological_derivative(self) -> Array:
         """D_T F = D_T J + κ_δ per cell at the current state; +inf inside ω."""
