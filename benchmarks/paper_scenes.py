@@ -4,14 +4,18 @@ Usage::
 
     python benchmarks/paper_scenes.py [--scenes NAME ...] [--out DIR] [--docs docs]
 
-For every scene this runs ``coupler.run.run`` in-process (the CLI path), then writes
+For every scene this runs the runner's loop in-process (``coupler.build.build_simulation``,
+``topology.build_controller``, ``sim.step`` / ``controller.after_step``) for the scene's
+N = 200 steps or until the wall-time budget (``--budget``, default 600 s, the issue's
+target) is spent, then writes
 
 * ``<docs>/paper-results.json``: critical pressure, nucleation time, damaged area, events,
-  refinements, cells, wall time and status per scene (merged with earlier entries);
-* ``<docs>/figures/damage_<scene>.png``: the final damage, zoomed on the damaged region;
-* for the stratified cases, a flow-only run at constant well pressure (8 MPa, topology
-  off) and the time at which the pressure field is steady (every node within 1 % of the
-  final field), the paper's "steady state after about 15 hours".
+  refinements, cells, steps done, wall time and status per scene (merged with earlier
+  entries; ``status = "budget"`` means the budget ran out before step N);
+* ``<docs>/figures/damage_<scene>.png``: the last damage, zoomed on the damaged region;
+* for the stratified cases, a run at constant well pressure (8 MPa, topology off) and the
+  time after which the pressure field stays within 1 % of its final value, the paper's
+  "steady state after about 15 hours".
 
 Wall times are those of this machine (2 cores); they are a report, not a test.
 """
@@ -39,14 +43,7 @@ PAPER = {
 }
 
 
-def _last_fields(out: Path):
-    import meshio
-
-    files = sorted((out / "fields").glob("*.vtu"))
-    return meshio.read(files[-1]) if files else None
-
-
-def damage_figure(out: Path, name: str, path: Path) -> None:
+def damage_figure(domain, damage, name: str, path: Path, note: str = "") -> None:
     """Final damage (cells), zoomed on the damaged cells with a margin."""
     import matplotlib
 
@@ -54,74 +51,87 @@ def damage_figure(out: Path, name: str, path: Path) -> None:
     import matplotlib.pyplot as plt
     from matplotlib.tri import Triangulation
 
-    m = _last_fields(out)
-    if m is None:
-        return
-    tri = m.cells_dict["triangle"]
-    dmg = np.asarray(m.cell_data["damage"][0], dtype=float)
-    x, y = m.points[:, 0], m.points[:, 1]
-    T = Triangulation(x, y, tri)
+    p, tri = domain.mesh.p, domain.mesh.t.T
+    dmg = np.asarray(damage, dtype=float)
+    T = Triangulation(p[0], p[1], tri)
     fig, ax = plt.subplots(figsize=(5.5, 5))
     ax.tripcolor(T, facecolors=dmg, cmap="Greys", vmin=0, vmax=1, edgecolors="none")
     hit = tri[dmg > 0.5].ravel()
     if hit.size:
-        x0, x1, y0, y1 = x[hit].min(), x[hit].max(), y[hit].min(), y[hit].max()
-        pad = 0.15 * max(x1 - x0, y1 - y0) + 0.05
-        cx, cy, r = 0.5 * (x0 + x1), 0.5 * (y0 + y1), 0.5 * max(x1 - x0, y1 - y0) + pad
+        x, y = p[0, hit], p[1, hit]
+        cx, cy = 0.5 * (x.min() + x.max()), 0.5 * (y.min() + y.max())
+        r = 0.5 * max(np.ptp(x), np.ptp(y)) * 1.15 + 0.05
         ax.set_xlim(cx - r, cx + r)
         ax.set_ylim(cy - r, cy + r)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(f"{name}: damage at the end ({tri.shape[0]} cells)")
+    ax.set_title(f"{name}: damage {note}\n({tri.shape[0]} cells)", fontsize=9)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130, bbox_inches="tight")
     plt.close(fig)
 
 
-def steady_time(scene_path: Path, out: Path) -> float | None:
-    """Constant well pressure 8 MPa, no topology: first output time with every probe within 1 % of its end value."""
-    from coupler.run import run
+def steady_time(scene_path: Path, *, tol: float = 0.01) -> float | None:
+    """Constant well pressure 8 MPa, no damage growth: time after which the nodal pressure stays
+    within ``tol`` (relative to its maximum) of the final field, sampled every 15 min for 48 h."""
+    from coupler.build import build_simulation
     from coupler.scene import load_scene
 
-    scene = load_scene(scene_path, [
-        "schedule.p0='8 MPa'", "schedule.rate='0 MPa/h'", "topology.enabled=false", "time.steps=96",
-        "output.every=1", "output.vtu=false", "output.figures=false", "output.checkpoint_every=0"])
-    res = run(scene, out)
-    names = list(res.probes)
-    final = np.array([res.probes[n][-1] for n in names])
-    vals = np.stack([res.probes[n] for n in names], axis=1)
-    ok = np.all(np.abs(vals - final) <= 0.01 * np.abs(final).max(), axis=1)
-    # first time after which every later sample stays within 1 %
-    bad = np.flatnonzero(~ok)
+    scene = load_scene(scene_path, ["schedule.p0='8 MPa'", "schedule.rate='0 MPa/h'", "topology.enabled=false"])
+    sim = build_simulation(scene)
+    dt, n = 900.0, 192
+    fields = []
+    for _ in range(n):
+        sim.step(dt)
+        fields.append(sim.field("pressure"))
+    f = np.array(fields)
+    err = np.abs(f - f[-1]).max(axis=1) / np.abs(f[-1]).max()
+    bad = np.flatnonzero(err > tol)
     i = 0 if bad.size == 0 else bad[-1] + 1
-    return float(res.times[i]) if i < len(res.times) else None
+    return float((i + 1) * dt) if i < n else None
 
 
-def run_scene(name: str, out_root: Path, docs: Path) -> dict:
-    from coupler.run import run
+def run_scene(name: str, docs: Path, budget: float, overrides: list[str]) -> dict:
+    """The runner's loop (build, controller, step, after_step) with a wall-time budget."""
+    import topology
+    from coupler.build import build_simulation
     from coupler.scene import load_scene
 
     path = ROOT / "scenes" / f"{name}.toml"
-    out = out_root / name
+    entry: dict = {"scene": f"scenes/{name}.toml", "paper": PAPER.get(name, {}), "overrides": overrides}
     t0 = time.perf_counter()
-    entry: dict = {"scene": f"scenes/{name}.toml", "paper": PAPER.get(name, {})}
     try:
-        res = run(load_scene(path), out)
-        s = res.summary
-        topo = s.get("topology", {}) or {}
-        entry.update(status=s["status"], steps=s["steps"], critical_pressure_Pa=s["critical_pressure_Pa"],
-                     nucleation_time_s=s["nucleation_time_s"], damaged_area_m2=s["damaged_area_m2"],
-                     events=s["events"], refinements=topo.get("refinements"), cells_end=topo.get("mesh_cells"),
-                     kappa_J_m3=topo.get("kappa_J_m3"), coupling_iterations=int(np.sum(s["coupling_iterations"])))
-        damage_figure(out, name, docs / "figures" / f"damage_{name}.png")
+        scene = load_scene(path, overrides)
+        sim = build_simulation(scene)
+        ctl = topology.build_controller(scene, sim)
+        sim = ctl.simulation
+        n, dt = scene.time.steps, scene.time.dt
+        step_walls: list[float] = []
+        k = 0
+        while k < n and time.perf_counter() - t0 <= budget:
+            t1 = time.perf_counter()
+            report = sim.step(dt)
+            ctl.after_step(sim, report)
+            sim = ctl.simulation
+            step_walls.append(time.perf_counter() - t1)
+            k += 1
+        entry.update(status="completed" if k == n else "budget", steps=k, steps_planned=n,
+                     time_reached_s=float(sim.time), **ctl.summary())
+        entry.pop("mesh_history", None)
+        entry["max_step_wall_s"] = float(max(step_walls))
+        entry["settings"] = {"unilateral": ctl.settings.unilateral,
+                             "prestress_follows_damage": ctl.settings.prestress_follows_damage,
+                             "kappa_J_m3": ctl.kappa, "nucleation_area_m2": ctl.settings.nucleation_area}
+        note = f"at t = {sim.time / 3600:.2f} h" + ("" if k == n else f" (stopped after {k} of {n} steps)")
+        damage_figure(sim.domain, ctl.damage, name, docs / "figures" / f"damage_{name}.png", note)
     except Exception as exc:  # record the failure, keep going with the other scenes
-        entry.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=3))
+        entry.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
     entry["wall_time_s"] = time.perf_counter() - t0
     if name.startswith("stratified"):
         t1 = time.perf_counter()
         try:
-            entry["steady_state_s"] = steady_time(path, out_root / f"{name}_steady")
+            entry["steady_state_s"] = steady_time(path)
         except Exception as exc:
             entry["steady_state_error"] = f"{type(exc).__name__}: {exc}"
         entry["steady_wall_time_s"] = time.perf_counter() - t1
@@ -131,7 +141,9 @@ def run_scene(name: str, out_root: Path, docs: Path) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenes", nargs="*", default=list(PAPER))
-    ap.add_argument("--out", default="/tmp/tdfrac-paper")
+    ap.add_argument("--budget", type=float, default=600.0, help="wall-time budget per scene [s]")
+    ap.add_argument("--set", action="append", default=[], dest="overrides",
+                    help="scene override applied to every scene (key.path=value)")
     ap.add_argument("--docs", default=str(ROOT / "docs"))
     ap.add_argument("--results", default=None, help="results JSON (default: DOCS/paper-results.json)")
     a = ap.parse_args(argv)
@@ -140,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
     results = json.loads(results_path.read_text()) if results_path.exists() else {}
     for name in a.scenes:
         print(f"== {name}", flush=True)
-        entry = run_scene(name, Path(a.out), docs)
+        entry = run_scene(name, docs, a.budget, list(a.overrides))
         results[name] = entry
         print(json.dumps({k: v for k, v in entry.items() if k != "traceback"}, indent=1), flush=True)
         docs.mkdir(parents=True, exist_ok=True)
