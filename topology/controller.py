@@ -839,9 +839,8 @@ class TopologyController:
         """Refine around the cells about to be nucleated; return D_T F and ω* on the new mesh."""
         from .refine import refine_around
 
-        s = self.settings
         for _ in range(4):
-            _, omega = select_beta(td, self.simulation.domain.areas, s.nucleation_area)
+            _, omega = self._select(td, td < 0)  # the same cells the nucleation will take
             res = refine_around(self, omega)
             if res is None:
                 break
