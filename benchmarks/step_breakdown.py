@@ -84,7 +84,7 @@ def run_size(nx: int, steps: int) -> dict:
         "exchange_s": c["exchange"],
         "acceleration_s": c["acceleration"],
         "non_solve_fraction": (total - solves) / total,
-        "non_solve_fraction_after_first": None,
+        "non_linear_solver_fraction": (total - solves - m["factorization"] - f["factorization"]) / total,
     }
     return row
 
@@ -95,7 +95,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3)
     args = ap.parse_args()
     rows = []
-    for nx in (20, 60, 200, 600):
+    for nx in (20, 60, 200, 600, 1900):
         est = 3 * (nx + 1) * (nx // 10 + 1)
         if est > args.max_unknowns:
             break
@@ -103,7 +103,7 @@ def main() -> None:
         rows.append(row)
         print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     DOCS.mkdir(exist_ok=True)
-    keys = [k for k in rows[0] if k != "non_solve_fraction_after_first"]
+    keys = list(rows[0])
     with open(DOCS / "step-breakdown.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -119,15 +119,23 @@ def main() -> None:
         "The first step includes the one-off factorisations (the matrices do not change afterwards).",
         "",
         "| unknowns | it./step | step (mean) [s] | factorisation [s] | solves [s] | rhs [s] | exchange [s] "
-        "| acceleration [s] | all but solves |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| acceleration [s] | all but back-substitutions | all but factorisation and back-substitutions |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lines.append(
             f"| {r['unknowns']:,} | {r['iterations_per_step']:.1f} | {r['step_s_mean']:.3f} | "
             f"{r['factorization_s']:.3f} | {r['solves_s']:.3f} | {r['rhs_s']:.3f} | {r['exchange_s']:.3f} | "
-            f"{r['acceleration_s']:.3f} | {100 * r['non_solve_fraction']:.1f} % |"
+            f"{r['acceleration_s']:.3f} | {100 * r['non_solve_fraction']:.1f} % | "
+            f"{100 * r['non_linear_solver_fraction']:.1f} % |"
         )
+    lines += [
+        "",
+        "Columns: `rhs` = right-hand-side products in both solvers; `exchange` = get/set of fields and the",
+        "rollback (set_state) of both components every iteration; `acceleration` = Anderson update.",
+        "BLAS runs single-threaded inside the coupling loop (`coupler.fixed_stress`): with two OpenBLAS",
+        "threads on this shared machine the vector norms alone took 8 ms each at 1e5 unknowns.",
+    ]
     (DOCS / "step-breakdown.md").write_text("\n".join(lines) + "\n")
 
 

@@ -18,8 +18,11 @@ history; it never returns unconverged.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import ThreadpoolController
 
 from components.interface import Component, ComponentState
 from components.timing import PhaseTimer
@@ -28,6 +31,16 @@ from .acceleration import make_acceleration
 from .settings import CouplingDidNotConverge, CouplingSettings, IterationResidual, StepReport
 
 __all__ = ["SplitCoupler"]
+
+
+@lru_cache(maxsize=1)
+def _blas_controller() -> ThreadpoolController:
+    return ThreadpoolController()  # scanning the loaded libraries costs ~10 ms: do it once
+
+
+def _single_blas_thread():
+    """Context manager limiting BLAS to one thread for the duration of a coupled step."""
+    return _blas_controller().limit(limits=1, user_api="blas")
 
 Vec = NDArray[np.float64]
 
@@ -91,6 +104,12 @@ class SplitCoupler:
         ``rel_tol`` overrides the settings' relative tolerance for this step (the adaptive
         stepper ties it to the time error).
         """
+        # BLAS threads inside the loop only add latency to the many small vector operations
+        # (performance.md §4: 3× slower back-substitutions with 2 threads; norms 7-300×)
+        with _single_blas_thread():
+            return self._step(t, dt, well_pressure, rel_tol)
+
+    def _step(self, t: float, dt: float, well_pressure: float | None, rel_tol: float | None) -> StepReport:
         s = self.settings
         self._rel_tol = s.rel_tol if rel_tol is None else float(rel_tol)
         saved = (self.flow.get_state(), self.mechanics.get_state())
