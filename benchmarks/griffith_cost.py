@@ -25,12 +25,10 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import os
 import subprocess
 import sys
 import time
-import warnings
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,21 +56,11 @@ def machine() -> str:
 def run_case(delta: float, h_tip: float, fraction: float, h_band: float | None = None, *,
              steps: int = 4, p_max_factor: float = 2.0):
     """p_c of one case; :func:`topology.griffith.critical_pressure` with a nucleation fraction."""
-    from topology.griffith import CrackCase, pressurized_crack
+    from topology.griffith import CrackCase, critical_pressure
 
     case = CrackCase(a=A, delta=delta, h_tip=h_tip, h_band=h_band)
     t0 = time.perf_counter()
-    ctl = pressurized_crack(case, max_inner_iterations=1)
-    ctl.settings = dataclasses.replace(ctl.settings, nucleation_fraction=fraction)
-    sim = ctl.simulation
-    for i in range(1, steps + 1):
-        sim.step(i * p_max_factor / steps - sim.time)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="topology: .* nucleations in one step")
-            ctl.after_step(sim)
-        sim = ctl.simulation
-        if ctl.critical_pressure is not None:
-            break
+    ctl = critical_pressure(case, steps=steps, p_max_factor=p_max_factor, nucleation_fraction=fraction)
     wall = time.perf_counter() - t0
     p_c = ctl.critical_pressure
     return {"delta_m": delta, "h_tip_m": h_tip, "h_band_m": h_band or h_tip, "delta_over_h": delta / h_tip,

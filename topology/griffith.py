@@ -12,6 +12,7 @@ Critical pressures are compared with p_c = √(E′G_c/(πa)) from :mod:`compone
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -142,14 +143,18 @@ def pressurized_crack(case: CrackCase, *, rate: float | None = None,
                               insitu_stress=case.insitu_stress if insitu else None)
 
 
-def critical_pressure(case: CrackCase, *, steps: int = 4, p_max_factor: float = 2.0) -> TopologyController:
+def critical_pressure(case: CrackCase, *, steps: int = 4, p_max_factor: float = 2.0,
+                      nucleation_fraction: float | None = None) -> TopologyController:
     """Step p̄ in ``steps`` equal increments up to ``p_max_factor``·p_LEFM until the first nucleation.
 
     The critical pressure is located inside the step by the controller (exact here).
     Only the first nucleation is computed (one inner iteration), not the propagation.
+    ``nucleation_fraction`` overrides the controller's setting (the cost study varies it).
     Returns the controller (``critical_pressure``, ``nucleation_time``, ``events``).
     """
     ctl = pressurized_crack(case, max_inner_iterations=1)
+    if nucleation_fraction is not None:
+        ctl.settings = dataclasses.replace(ctl.settings, nucleation_fraction=nucleation_fraction)
     sim = ctl.simulation
     for i in range(1, steps + 1):
         sim.step(i * p_max_factor / steps - sim.time)
