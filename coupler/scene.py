@@ -705,6 +705,9 @@ class Fault:
     length: float = param(Quantity("m", gt=0), doc="h [m]")
     width: float = param(Quantity("m", gt=0), doc="δ [m]")
     angle: float = param(Quantity("degree"), 0.0, "from the x axis, counter-clockwise [degree]")
+    shape: str = param(Choice(("stadium", "rectangle")), "stadium",
+                       "band ends of the topology controller's initial damage: rounded (mesh-converged "
+                       "p_c) or square; the scene's `fault` region is the rectangle")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -863,13 +866,15 @@ class Coupling:
 class TopologyRefinement:
     """Crack-tip refinement by the topology controller (conforming red-green-blue).
 
-    Cells within ``radius`` of the cells about to be nucleated are refined until their
-    longest edge is ≤ ``size``. Defaults (None) are the controller's: size d/4, radius 3d.
+    When a cell coarser than ``size`` lies within ``trigger`` of a cell about to be nucleated,
+    cells within ``radius`` are refined until their longest edge is ≤ ``size``. Defaults
+    (None) are the controller's: size δ/4, radius 4d, trigger 1.5d.
     """
 
     enabled: bool = param(Boolean(), False)
     size: float | None = param(Quantity("m", gt=0), None, "target longest edge near the tip [m]")
     radius: float | None = param(Quantity("m", gt=0), None, "refinement radius [m]")
+    trigger: float | None = param(Quantity("m", gt=0), None, "refine when coarse cells lie this close [m]")
     max_cells: int = param(Integer(ge=1), 2_000_000, "never refine beyond this many cells")
 
 
@@ -892,6 +897,12 @@ class Topology:
     inclusion_diameter: float | None = param(Quantity("m", gt=0), None, "d [m]; default δ")
     nucleation_fraction: float = param(Number(gt=0), 1.0, "|ω^β| per nucleation as a fraction of πd²/4 [-]")
     max_inner_iterations: int = param(Integer(ge=1), 400, "cap on nucleations per coupling step")
+    calibration: float | None = param(Number(gt=0), None,
+                                      "c in κ_δ = c·G_c/δ [-]; default: the Griffith calibration (docs/topology.md)")
+    unilateral: bool | None = param(Boolean(), None,
+                                    "no nucleation where tr e ≤ 0; default: on when damage sheds compressive σ0")
+    insitu_in_derivative: bool = param(Boolean(), False,
+                                       "the inclusion sheds σ0 in D_T (physics.md §1.3b) instead of seed eq. (39)")
     refinement: TopologyRefinement = param(Section(TopologyRefinement), TopologyRefinement())
 
     def check(self, path: str, issues: _Issues) -> None:

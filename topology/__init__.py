@@ -110,7 +110,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
     ref = _get(topo, "refinement", None)
     refinement = RefinementSettings(
         enabled=bool(_get(ref, "enabled", False)) if ref is not None else False,
-        size=_first(ref, ("size",)), radius=_first(ref, ("radius",)),
+        size=_first(ref, ("size",)), radius=_first(ref, ("radius",)), trigger=_first(ref, ("trigger",)),
         max_cells=int(_get(ref, "max_cells", 2_000_000)) if ref is not None else 2_000_000)
     kw: dict[str, Any] = {
         "fracture_energy": float(_get(topo, "fracture_energy")),
@@ -121,10 +121,10 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
         "permeability_f": _first(topo, ("permeability_f", "k_f")),
         "inclusion_diameter": _first(topo, ("inclusion_diameter",)),
         "nucleation_fraction": float(_get(topo, "nucleation_fraction", 1.0)),
-        "calibration": float(_get(topo, "calibration", CALIBRATION_C)),
+        "calibration": float(_first(topo, ("calibration",), CALIBRATION_C)),
         "prestress_follows_damage": bool(_get(topo, "prestress_follows_damage", insitu_nonzero)),
         "max_inner_iterations": int(_get(topo, "max_inner_iterations", 400)),
-        "unilateral": bool(_get(topo, "unilateral", insitu_compressive)),
+        "unilateral": bool(_first(topo, ("unilateral",), insitu_compressive)),
         "insitu_in_derivative": bool(_get(topo, "insitu_in_derivative", False)),
         "refinement": refinement,
     }
