@@ -92,12 +92,12 @@ class MonolithicCoupler:
             f.set("well_pressure", well_pressure)
         self._assemble(dt)
         ms, fs, free, D = self._ms, self._fs, self._free, self._D
-        ms = m.system()  # loads (prestress follows damage) may change without the matrix
+        f_ext = m.external_load()  # may change without the matrix (prestress follows damage)
         un, pn = m._u.copy(), f.get("pressure")
-        pD = f.system().values
+        pD = f.dirichlet_values()
         nr = self._Kr.shape[0]
-        rhs_u = ms.T.T @ (ms.f - self._ms.K @ ms.u_D) + m.plate_rhs + self._Br[:, D] @ pD
-        rhs_p_full = self._ms.B.T @ (ms.u_D - un) - (fs.M_S + fs.A_beta) @ pn
+        rhs_u = ms.T.T @ (f_ext - ms.K @ ms.u_D) + m.plate_rhs + self._Br[:, D] @ pD
+        rhs_p_full = ms.B.T @ (ms.u_D - un) - (fs.M_S + fs.A_beta) @ pn
         rhs_p = rhs_p_full[free] + self._S[free][:, D] @ pD
         rhs = np.concatenate([rhs_u, rhs_p]) * self._scale
         sol = self._lu.solve(rhs) * self._scale
@@ -108,7 +108,7 @@ class MonolithicCoupler:
             raise FloatingPointError("monolithic: non-finite solution")
         m.set("pressure", p)
         m.load_solution(t + dt, u)
-        resid = self._S @ p - (fs.M_S + fs.A_beta) @ pn + self._ms.B.T @ (u - un)
+        resid = self._S @ p - (fs.M_S + fs.A_beta) @ pn + ms.B.T @ (u - un)
         f.load_solution(t + dt, p, m.get("mean_total_stress"), residual=resid, dt=dt)
         report = StepReport(time=t + dt, dt=dt, iterations=1, converged=True)
         self.reports.append(report)

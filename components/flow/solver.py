@@ -202,6 +202,10 @@ class FlowSolver(ComponentBase):
             values=self._dirichlet_values(),
         )
 
+    def dirichlet_values(self) -> NDArray[np.float64]:
+        """Prescribed pressures at the Dirichlet nodes, ordered [well, drained]."""
+        return self._dirichlet_values()
+
     def _dirichlet_values(self) -> NDArray[np.float64]:
         return np.concatenate([np.full(self._well_nodes.size, float(self._inputs["well_pressure"])),
                                np.zeros(self._drained_nodes.size)])

@@ -262,6 +262,10 @@ class MechanicsSolver(ComponentBase):
         return MechanicsSystem(K=self._stiffness(), B=self._coupling(), T=self._T,
                                f=self._external_load(), u_D=self._u_D)
 
+    def external_load(self) -> NDArray[np.float64]:
+        """Full load vector f (tractions, in-situ stress, undrained term) at the current inputs."""
+        return self._external_load()
+
     @property
     def plate_rhs(self) -> NDArray[np.float64]:
         """Reduced right-hand side of the plate resultants."""
