@@ -10,7 +10,11 @@ co-simulation but numpy in, numpy out:
 * ``set(name, values)`` and ``get(name)`` move data in and out; ``get`` returns a copy;
 * ``do_step(t, dt)`` advances from ``t`` (which must equal the component's time) to ``t + dt``;
 * ``get_state()`` returns a deep copy of everything that evolves, ``set_state(state)``
-  restores it, so that a master can roll back a step (FMI ``get/setFMUstate``).
+  restores it, so that a master can roll back a step (FMI ``get/setFMUstate``);
+* an optional class attribute ``memoryless = True`` declares that ``do_step``'s results
+  depend only on the current inputs and parameters, never on earlier steps (quasi-static
+  mechanics): a master may then repeat the last step from its start time without
+  ``set_state`` (components without the attribute count as having memory).
 
 Nothing here imports an FMI library: the FMU facades in :mod:`fmu` and the fmpy adapter in
 :mod:`coupler` wrap this interface, never the other way round.
@@ -93,6 +97,10 @@ class ComponentState:
     copies), ``extra`` any other picklable data. Mutating a live component after
     ``get_state`` never changes a snapshot, and ``set_state`` copies out of it, so restoring
     a snapshot never aliases it; :meth:`copy` gives an independent duplicate.
+
+    A snapshot is a value: do not write into its arrays. Components may skip, in
+    ``set_state``, the fields they have not replaced since they took or last restored this
+    very snapshot (those still hold copies of its values).
     """
 
     component: str
@@ -152,9 +160,13 @@ class ComponentBase:
     """
 
     name: str = "component"
+    #: True if ``do_step`` depends only on the current inputs and parameters (no memory of
+    #: earlier steps): the last step may then be repeated from its start time
+    memoryless: bool = False
     _matrix_inputs: frozenset[str] = frozenset()
-    #: inputs whose value changes are versioned (matrix inputs always are); others, such as
-    #: the pressure that changes every iteration, are stored without a comparison
+    #: inputs whose versions change only when their value does (matrix inputs always are);
+    #: others, such as the pressure that changes every iteration, bump their version on every
+    #: ``set``, without the cost of a comparison
     _tracked_inputs: frozenset[str] = frozenset()
 
     def __init__(self, n_nodes: int, n_cells: int) -> None:
@@ -167,6 +179,10 @@ class ComponentBase:
         self._time = 0.0
         self._is_setup = False
         self._dirty = True
+        #: start time of the last step (a memoryless component may repeat that step)
+        self._step_start: float | None = None
+        #: the snapshot last taken or restored, and the live objects that held its values
+        self._synced: tuple[ComponentState, dict[str, Any]] | None = None
 
     # -- declarations ---------------------------------------------------------------
     def _declare(self) -> list[Variable]:  # pragma: no cover - abstract
@@ -230,6 +246,8 @@ class ComponentBase:
     def _store(self, name: str, arr: NDArray[np.float64]) -> None:
         old = self._inputs.get(name)
         if name not in self._matrix_inputs and name not in self._tracked_inputs:
+            # bumped without comparing values (that would cost as much as the copy)
+            self._version[name] = self._version.get(name, 0) + 1
             self._inputs[name] = np.array(arr, dtype=float, copy=True)
             return
         if old is None or old.shape != arr.shape or not np.array_equal(old, arr):
@@ -272,5 +290,41 @@ class ComponentBase:
             raise RuntimeError(f"{self.name}: call setup() before do_step()")
         if not (np.isfinite(dt) and dt > 0):
             raise InputError(f"{self.name}: dt must be finite and > 0, got {dt!r}")
-        if abs(t - self._time) > 1e-9 * max(1.0, abs(self._time), abs(dt)):
+        repeat = self.memoryless and self._step_start is not None and self._at(t, self._step_start, dt)
+        if not (self._at(t, self._time, dt) or repeat):
             raise InputError(f"{self.name}: do_step(t={t!r}) but component is at t={self._time!r}")
+        self._step_start = float(t)
+
+    @staticmethod
+    def _at(t: float, when: float, dt: float) -> bool:
+        return abs(t - when) <= 1e-9 * max(1.0, abs(when), abs(dt))
+
+    # -- state helpers ----------------------------------------------------------------
+    def _live_fields(self) -> dict[str, Any]:  # pragma: no cover - abstract
+        """The live objects behind every state field (key as in ``get_state``)."""
+        raise NotImplementedError
+
+    def _snapshot(self, *, extra: Mapping[str, Any] | None = None) -> ComponentState:
+        """A snapshot of fresh copies of :meth:`_live_fields`, remembered for :meth:`_changed_keys`."""
+        live = self._live_fields()
+        state = ComponentState(component=self.name, time=self._time,
+                               fields={k: np.array(v, copy=True) for k, v in live.items()},
+                               extra=dict(extra or {}))
+        self._synced = (state, live)
+        return state
+
+    def _changed_keys(self, state: ComponentState) -> list[str]:
+        """State fields that ``set_state(state)`` must copy back.
+
+        All of them, unless ``state`` is the snapshot last taken or restored: then only the
+        fields whose live object was replaced since (the others still hold copies of the
+        snapshot's values, because live fields are replaced, never written in place).
+        """
+        if self._synced is None or self._synced[0] is not state:
+            return list(state.fields)
+        before = self._synced[1]
+        live = self._live_fields()
+        return [k for k in state.fields if k not in live or live[k] is not before.get(k)]
+
+    def _mark_synced(self, state: ComponentState) -> None:
+        self._synced = (state, self._live_fields())

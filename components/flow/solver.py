@@ -58,6 +58,19 @@ class FlowSystem:
     values: NDArray[np.float64]
 
 
+def _without_zeros(data: NDArray[np.float64], pattern: sp.csr_matrix) -> sp.csr_matrix:
+    """CSR matrix with ``pattern``'s structure and ``data``, zeros dropped.
+
+    Without zeros it shares ``data`` and the pattern's index arrays (nobody writes them);
+    dropping zeros works in place, so then it works on copies of all three.
+    """
+    if np.all(data):
+        return sp.csr_matrix((data, pattern.indices, pattern.indptr), shape=pattern.shape)
+    m = sp.csr_matrix((data.copy(), pattern.indices.copy(), pattern.indptr.copy()), shape=pattern.shape)
+    m.eliminate_zeros()
+    return m
+
+
 class FlowSolver(ComponentBase):
     """Flow component behind the :class:`components.interface.Component` interface.
 
@@ -118,6 +131,10 @@ class FlowSolver(ComponentBase):
         self._drained_nodes = np.setdiff1d(drained, self._well_nodes)
         self._D = np.concatenate([self._well_nodes, self._drained_nodes]).astype(np.int64)
         self._free = np.setdiff1d(np.arange(domain.n_nodes), self._D)
+        self._check_shared_pattern()
+        self._build_block_templates()
+        # C_K = Csum·diag(α/K_b) keeps the entry order of this product, for any coefficient
+        self._CK0 = (self._Csum @ sp.diags(np.ones(nt))).tocsr()
         self._p = np.zeros(domain.n_nodes)
         self._sigma_ref = np.zeros(nt)
         self._factor: Factorization | None = None
@@ -136,6 +153,13 @@ class FlowSolver(ComponentBase):
             reference_mean_total_stress=np.zeros(nt),
             stabilisation_scale=np.asarray(params.stabilisation_scale),
         )
+
+    def _check_shared_pattern(self) -> None:
+        P = self._op_A.pattern
+        for op in (self._op_M, self._op_avg):
+            Q = op.pattern
+            if not (np.array_equal(P.indptr, Q.indptr) and np.array_equal(P.indices, Q.indices)):
+                raise RuntimeError("flow: mass, Darcy and cell-mean operators must share one P1 pattern")
 
     def _declare(self) -> list[Variable]:
         return [
@@ -211,55 +235,124 @@ class FlowSolver(ComponentBase):
                                np.zeros(self._drained_nodes.size)])
 
     # -- solve ------------------------------------------------------------------------
+    def _coefficient_data(self) -> dict[str, NDArray[np.float64]]:
+        """CSR data of M_S, A, A_β, M_K, M_L on the shared P1 pattern, rebuilt when inputs change.
+
+        Keyed on the versions of the matrix inputs, so a new Δt alone costs no mat-vec here.
+        """
+        key = self._versions(*sorted(self._matrix_inputs))
+        if key != getattr(self, "_coeff_key", None):
+            alpha, kb = self._inputs["biot_alpha"], self._kb()
+            w = self._op_A.weights
+            beta = self._beta()
+            self._coeff = {
+                "M_S": self._op_M.weights @ (1.0 / self.material.biot_modulus),
+                "A": w @ (self._inputs["permeability"] / self.material.viscosity),
+                "A_b": w @ beta if np.any(beta) else None,
+                "M_K": self._op_avg.weights @ (alpha**2 / kb),
+                "M_L": self._op_avg.weights @ self._stab(),
+                "C_K": self._CK0.data * (alpha / kb)[self._CK0.indices],
+            }
+            self._coeff_key = key
+        return self._coeff
+
+    def _pattern_matrix(self, data: NDArray[np.float64]) -> sp.csr_matrix:
+        """CSR matrix on the flow pattern with the zeros dropped, as scipy's sums drop them."""
+        return _without_zeros(data, self._op_A.pattern)
+
+    def _blocks(self, S: sp.csr_matrix) -> tuple[sp.csr_matrix, sp.csc_matrix, sp.csr_matrix]:
+        """S[D], S[free][:, free] (CSC) and S[free][:, D]; gathers from S.data when S is on the full pattern."""
+        if S.nnz != self._op_A.pattern.nnz:  # zeros dropped: slice the changed pattern
+            return S[self._D].tocsr(), S[self._free][:, self._free].tocsc(), S[self._free][:, self._D].tocsr()
+        return tuple(type(t)((S.data[g], t.indices, t.indptr), shape=t.shape)
+                     for t, g in self._block_templates)
+
+    def _build_block_templates(self) -> None:
+        """Where each entry of S[D], S_ff and S_fd sits in the data of a full-pattern S."""
+        P = self._op_A.pattern
+        pos = sp.csr_matrix((np.arange(1.0, P.nnz + 1.0), P.indices, P.indptr), shape=P.shape)
+        blocks = (pos[self._D].tocsr(), pos[self._free][:, self._free].tocsc(), pos[self._free][:, self._D].tocsr())
+        self._block_templates = [(b, b.data.astype(np.int64) - 1) for b in blocks]
+
     def _ensure_factor(self, dt: float) -> None:
         if self._factor is not None and not self._dirty and self._factor_dt == dt:
             return
         with self.timer("assembly"):
-            sysm = self.system()
-            alpha, kb = self._inputs["biot_alpha"], self._kb()
-            self._M_S, self._A, self._A_b = sysm.M_S, sysm.A, sysm.A_beta
-            self._M_K = self._op_avg.matrix(alpha**2 / kb)
-            self._M_L = self._op_avg.matrix(self._stab())
-            self._C_K = (self._Csum @ sp.diags(alpha / kb)).tocsr()
-            S = (self._M_S + self._M_L + dt * self._A + self._A_b).tocsr()
-            self._S = S
-            # right-hand side operators: rhs = R_n p^n + R_k p^k − C_K (σ̄^k − σ̄^n)
-            self._R_n = (self._M_S + self._M_K + self._A_b).tocsr()
-            R_k = (self._M_L - self._M_K).tocsr()
-            R_k.eliminate_zeros()
-            scale = max(abs(self._M_K).max(), abs(self._M_L).max(), 1e-300) if self._M_K.nnz else 1.0
-            self._R_k = R_k if R_k.nnz and abs(R_k).max() > 1e-13 * scale else None
-            self._S_D = S[self._D].tocsr()
-            self._S_ff = S[self._free][:, self._free].tocsc()
-            self._S_fd = S[self._free][:, self._D].tocsr()
+            self._assemble_step_matrices(dt)
         with self.timer("factorization"):
             self._factor = Factorization(self._S_ff, spd=True)
         self._factor_dt = dt
         self.n_factorizations += 1
         self._dirty = False
 
+    def _assemble_step_matrices(self, dt: float) -> None:
+        """S = M_S + M_L + Δt A + A_β and the right-hand-side operators, on the fixed pattern.
+
+        Entry by entry the same sums, in the same order, as adding the CSR matrices (which
+        is what this did before), so the factorised matrix is bit-for-bit the same.
+        """
+        c = self._coefficient_data()
+        S_data = (c["M_S"] + c["M_L"]) + dt * c["A"]
+        Rn_data = c["M_S"] + c["M_K"]
+        if c["A_b"] is not None:
+            S_data = S_data + c["A_b"]
+            Rn_data = Rn_data + c["A_b"]
+        self._S = S = self._pattern_matrix(S_data)
+        # right-hand side operators: rhs = R_n p^n + R_k p^k − C_K (σ̄^k − σ̄^n)
+        self._R_n = self._pattern_matrix(Rn_data)
+        C_K = _without_zeros(c["C_K"], self._CK0)
+        self._C_K, self._C_K_free, self._C_K_D = C_K, C_K[self._free], C_K[self._D]
+        self._R_k = self._iterate_operator(c)
+        self._S_D, self._S_ff, self._S_fd = self._blocks(S)
+        self._step_rhs: tuple | None = None
+
+    def _iterate_operator(self, c: dict[str, NDArray[np.float64]]) -> sp.csr_matrix | None:
+        """R_k = M_L − M_K, or None where L = α²/K_b makes it vanish (to rounding)."""
+        R_k = self._pattern_matrix(c["M_L"] - c["M_K"])
+        scale = max(np.abs(c["M_K"]).max(), np.abs(c["M_L"]).max(), 1e-300)
+        return R_k if R_k.nnz and np.abs(R_k.data).max() > 1e-13 * scale else None
+
+    def _step_constants(self) -> tuple:
+        """(R_n pⁿ on free nodes, on Dirichlet nodes, S_fd p_D, p_D): fixed within a step.
+
+        Cached on the values of pⁿ and p_D, so the iterations of a step (each restarting from
+        the rolled-back pⁿ) compute them once.
+        """
+        pn, pD = self._p, self._dirichlet_values()
+        c = self._step_rhs
+        if c is None or not (np.array_equal(c[0], pn) and np.array_equal(c[4], pD)):
+            rn = self._R_n @ pn
+            c = (pn.copy(), rn[self._free], rn[self._D], self._S_fd @ pD, pD)
+            self._step_rhs = c
+        return c[1:]
+
     def do_step(self, t: float, dt: float) -> None:
         self._check_step(t, dt)
         self._ensure_factor(dt)
-        pn, pk = self._p, self._inputs["pressure_iterate"]
+        pk = self._inputs["pressure_iterate"]
         sig = self._inputs["mean_total_stress"]
         with self.timer("rhs"):
-            rhs = self._R_n @ pn - self._C_K @ (sig - self._sigma_ref)
+            rn_f, rn_d, sfd_pd, pD = self._step_constants()
+            dsig = sig - self._sigma_ref
+            b = rn_f - self._C_K_free @ dsig  # = rhs[free]; rows are independent sums
+            rhs_d = rn_d - self._C_K_D @ dsig
             if self._R_k is not None:
-                rhs += self._R_k @ pk
-            p = np.empty_like(pn)
-            pD = self._dirichlet_values()
+                rk = self._R_k @ pk
+                b += rk[self._free]
+                rhs_d += rk[self._D]
+            b -= sfd_pd
+            p = np.empty_like(self._p)
             p[self._D] = pD
-            b = rhs[self._free] - self._S_fd @ pD
         with self.timer("solve"):
             p[self._free] = self._factor.solve(b)
         if not np.all(np.isfinite(p)):
             raise FloatingPointError("flow: non-finite pressure (singular system?)")
-        self._last_residual = self._S_D @ p - rhs[self._D]
+        self._last_residual = self._S_D @ p - rhs_d
         self._last_dt = dt
         self._p = p
-        self._sigma_ref = sig.copy()
-        self._inputs["reference_mean_total_stress"] = sig.copy()
+        # live arrays are replaced, never written in place, so σ̄^k can be shared as σ̄^n
+        self._sigma_ref = sig
+        self._inputs["reference_mean_total_stress"] = sig
         self._time = t + dt
 
     def setup(self, start_time: float = 0.0) -> None:
@@ -301,25 +394,28 @@ class FlowSolver(ComponentBase):
         return self._Csum
 
     # -- state -----------------------------------------------------------------------------
+    def _live_fields(self) -> dict[str, NDArray[np.float64]]:
+        return {"p": self._p, "sigma_ref": self._sigma_ref, "residual": self._last_residual,
+                **{f"in:{k}": v for k, v in self._inputs.items()}}
+
     def get_state(self) -> ComponentState:
-        return ComponentState(
-            component=self.name,
-            time=self._time,
-            fields={"p": self._p.copy(), "sigma_ref": self._sigma_ref.copy(),
-                    "residual": self._last_residual.copy(),
-                    **{f"in:{k}": np.array(v, copy=True) for k, v in self._inputs.items()}},
-            extra={"last_dt": self._last_dt},
-        )
+        return self._snapshot(extra={"last_dt": self._last_dt})
 
     def set_state(self, state: ComponentState) -> None:
+        """Restore a snapshot; copies back only the fields replaced since it was taken or restored."""
         if state.component != self.name:
             raise InputError(f"flow.set_state: state belongs to '{state.component}'")
         f = state.fields
         if f["p"].shape != self._p.shape:
             raise InputError("flow.set_state: state is for another mesh")
-        self._restore_inputs(f)
-        self._p = f["p"].copy()
-        self._sigma_ref = f["sigma_ref"].copy()
-        self._last_residual = f["residual"].copy()
+        keys = self._changed_keys(state)
+        self._restore_inputs({k: f[k] for k in keys if k.startswith("in:")})
+        if "p" in keys:
+            self._p = f["p"].copy()
+        if "sigma_ref" in keys:
+            self._sigma_ref = f["sigma_ref"].copy()
+        if "residual" in keys:
+            self._last_residual = f["residual"].copy()
         self._last_dt = float(state.extra["last_dt"])
         self._time = float(state.time)
+        self._mark_synced(state)

@@ -99,6 +99,8 @@ class MechanicsSolver(ComponentBase):
     """
 
     name = "mechanics"
+    #: quasi-static: a step depends only on the inputs, so the coupler need not roll it back
+    memoryless = True
     _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
     _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate"})
 
@@ -341,11 +343,22 @@ class MechanicsSolver(ComponentBase):
 
     def mean_total_stress(self, u: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
         """σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ per cell (see module docstring)."""
-        rho = self._inputs["stiffness_factor"]
-        s0 = self._prestress()
-        s0_mean = (s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0
+        # (ζσ̄0, ρK_b, α) per cell, recomputed only when an input other than the pressure changes
+        key = self._versions(*(k for k in self._inputs if k != "pressure"))
+        if key != getattr(self, "_stress_key", None):
+            s0 = self._prestress()
+            self._stress_coeff = ((s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0,
+                                  self._inputs["stiffness_factor"] * self.material.K_b,
+                                  self._inputs["biot_alpha"])
+            self._stress_key = key
+        s0_mean, kd, alpha = self._stress_coeff
+        out = self._Dvol @ u
+        out *= kd  # the same products and sums, in the same order, as the one-line formula
+        out += s0_mean
         p_bar = self.p_cell_mean(p)
-        return s0_mean + rho * self.material.K_b * (self._Dvol @ u) - self._inputs["biot_alpha"] * p_bar
+        p_bar *= alpha
+        out -= p_bar
+        return out
 
     def p_cell_mean(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """Cell mean of a nodal P1 field."""
