@@ -67,10 +67,16 @@ class Aitken:
 class Anderson:
     """IQN-ILS / Anderson type-II acceleration with optional reuse of earlier steps.
 
-    The least-squares problem min ‖V c + r‖ is solved through the small Gram matrix VᵀV
-    (one BLAS product per iteration instead of a QR of the tall matrix); columns whose
-    normalised Gram eigenvalue falls below ``filter_eps`` are filtered out, which is the
-    QR filter of preCICE with threshold √filter_eps on the R diagonal.
+    The least-squares problem min ‖V c + r‖ is solved through the small Gram matrix VᵀV;
+    columns whose normalised Gram eigenvalue falls below ``filter_eps`` are filtered out,
+    which is the QR filter of preCICE with threshold √filter_eps on the R diagonal. V and W
+    live in ring buffers allocated once per problem size.
+
+    Without reuse, one pass over V per iteration gives both b = V r_k and the new row of the
+    Gram matrix (V_i·Δr = V_i·r_k − V_i·r_{k−1}, the second term from the previous pass), and
+    the fit may be weighted (:meth:`update` with ``weights``) instead of the caller scaling x
+    and H(x). With reuse the Gram matrix is formed from the stacked columns of all kept steps,
+    whose scaled vectors carry the scales of their own step.
     """
 
     def __init__(self, depth: int = 5, reuse: int = 0, initial_relaxation: float = 1.0,
@@ -84,67 +90,109 @@ class Anderson:
         self._Vb: Vec | None = None
         self.start_step()
 
+    @property
+    def takes_weights(self) -> bool:
+        """True if :meth:`update` accepts ``weights`` (no columns of earlier steps)."""
+        return self.reuse == 0
+
     def start_step(self) -> None:
         self._count = 0  # columns filled in the ring buffers of this step
         self._next = 0
         self._r_prev: Vec | None = None
         self._h_prev: Vec | None = None
+        self._b_prev: Vec | None = None
 
     def _buffers(self, n: int) -> None:
         if self._Vb is None or self._Vb.shape[1] != n:
             # rows, not columns: V[:k] stays contiguous, so V @ V.T is one BLAS call
             self._Vb = np.empty((self.depth, n))
             self._Wb = np.empty((self.depth, n))
+            self._G = np.zeros((self.depth, self.depth))
 
     def end_step(self) -> None:
         if self.reuse > 0 and self._count:
             k = self._count
             self._old.append((self._Vb[:k].copy(), self._Wb[:k].copy()))
 
-    def _matrices(self, n: int) -> tuple[Vec, Vec] | None:
+    def _push(self, r: Vec, hx: Vec) -> int:
+        """Store Δr, ΔH of this iteration in the rings; return the row written."""
+        j = self._next
+        np.subtract(r, self._r_prev, out=self._Vb[j])
+        np.subtract(hx, self._h_prev, out=self._Wb[j])
+        self._next = (j + 1) % self.depth
+        self._count = min(self._count + 1, self.depth)
+        return j
+
+    def _ring_gram(self, j: int | None, r: Vec) -> tuple[Vec, Vec, Vec, Vec] | None:
+        """(V, W, V Vᵀ, V r) of this step's rings, Gram row j updated from one pass over V."""
+        k = self._count
+        if not k:
+            return None
+        V = self._Vb[:k]
+        b = V @ r
+        if j is not None:
+            v = V[j]
+            g = np.empty(k)
+            kp = 0 if self._b_prev is None else self._b_prev.size  # rows of the last pass
+            g[:kp] = b[:kp] - self._b_prev
+            g[j] = v @ v  # row j is new or was overwritten
+            self._G[j, :k] = g
+            self._G[:k, j] = g
+        self._b_prev = b
+        return V, self._Wb[:k], self._G[:k, :k].copy(), b
+
+    def _stacked_gram(self, n: int, r: Vec) -> tuple[Vec, Vec, Vec, Vec] | None:
+        """(V, W, V Vᵀ, V r) over this step's rings and the kept columns of earlier steps."""
         k = self._count
         Vs = [self._Vb[:k]] if k else []
         Ws = [self._Wb[:k]] if k else []
-        if self.reuse > 0:
-            for Vo, Wo in reversed(self._old):
-                if Vo.shape[1] == n:
-                    Vs.append(Vo)
-                    Ws.append(Wo)
+        for Vo, Wo in reversed(self._old):
+            if Vo.shape[1] == n:
+                Vs.append(Vo)
+                Ws.append(Wo)
         if not Vs:
             return None
-        if len(Vs) == 1:
-            return Vs[0], Ws[0]
-        return np.vstack(Vs), np.vstack(Ws)
+        V, W = (Vs[0], Ws[0]) if len(Vs) == 1 else (np.vstack(Vs), np.vstack(Ws))
+        return V, W, V @ V.T, V @ r
 
-    def update(self, x: Vec, hx: Vec) -> Vec:
-        r = hx - x
+    def update(self, x: Vec, hx: Vec, *, weights: Vec | None = None, r: Vec | None = None) -> Vec:
+        """x^{k+1} from x^k and H(x^k); ``r`` = H(x^k) − x^k if already at hand.
+
+        With ``weights`` w (only if :attr:`takes_weights`), x and H(x) are the caller's
+        unscaled vectors and the fit is taken on w∘r — the same iteration as passing w∘x and
+        w∘H(x) and unscaling the result, in fewer passes over memory.
+        """
+        if weights is not None and not self.takes_weights:
+            raise ValueError("Anderson: weights need reuse = 0 (reused columns keep their own scaling)")
+        r = hx - x if r is None else r
+        rw = r if weights is None else r * weights
         self._buffers(r.size)
-        if self._r_prev is not None:
-            j = self._next
-            np.subtract(r, self._r_prev, out=self._Vb[j])
-            np.subtract(hx, self._h_prev, out=self._Wb[j])
-            self._next = (j + 1) % self.depth
-            self._count = min(self._count + 1, self.depth)
-        self._r_prev, self._h_prev = r, hx
-        mats = self._matrices(r.size)
+        j = self._push(rw, hx) if self._r_prev is not None else None
+        self._r_prev, self._h_prev = rw, hx  # the caller hands over fresh arrays
+        mats = self._ring_gram(j, rw) if self.reuse == 0 else self._stacked_gram(r.size, rw)
         if mats is None:
             return x + self.omega0 * r
-        V, W = mats  # rows are the difference vectors
-        G = V @ V.T
+        V, W, G, b = mats  # rows are the difference vectors
         nz = np.diag(G) > 0
-        if not np.all(nz):
-            V, W, G = V[nz], W[nz], G[np.ix_(nz, nz)]
-        if not (V.shape[0] and np.all(np.isfinite(G))):
+        if not np.all(nz):  # zero columns (a repeated iterate) carry no information
+            V, W, G, b = V[nz], W[nz], G[np.ix_(nz, nz)], b[nz]
+        c = self._coefficients(G, b)
+        if c is None:
             return x + self.omega0 * r
+        return hx + c @ W
+
+    def _coefficients(self, G: Vec, Vr: Vec) -> Vec | None:
+        """c of min ‖Vᵀc + r‖ by the filtered Gram system G = V Vᵀ (Vr = V r), or None."""
+        if not (G.shape[0] and np.all(np.isfinite(G))):
+            return None
         d = np.sqrt(np.diag(G))
         Gn = G / np.outer(d, d)
         lam, Q = np.linalg.eigh(Gn)
         keep = lam > self.eps * lam.max()
         if not np.any(keep):
-            return x + self.omega0 * r
-        b = -(V @ r) / d
-        c = (Q[:, keep] @ ((Q[:, keep].T @ b) / lam[keep])) / d
-        return hx + c @ W
+            return None
+        b = -Vr / d
+        return (Q[:, keep] @ ((Q[:, keep].T @ b) / lam[keep])) / d
 
 
 def make_acceleration(kind: str, *, depth: int = 5, reuse: int = 0, relaxation: float = 1.0):

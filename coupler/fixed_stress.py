@@ -10,7 +10,9 @@ Every time step iterates until the pressure and the mean total stress stop chang
   (mechanics input ``undrained_stabilisation``) — then flow with ε_v frozen.
 
 Before every pass both components are rolled back to the start-of-step state with
-``set_state``, so the loop works unchanged over FMUs. The iteration variable is the flow
+``set_state``, so the loop works unchanged over FMUs; a component that declares itself
+``memoryless`` (quasi-static mechanics: its step depends on its inputs alone) is not
+rolled back between passes, only when the step fails. The iteration variable is the flow
 input x = (p, σ̄); an acceleration (none, Aitken, Anderson/IQN-ILS) maps H(x^k) to x^{k+1}.
 A step that does not converge raises :class:`CouplingDidNotConverge` with its residual
 history; it never returns unconverged.
@@ -117,9 +119,10 @@ class SplitCoupler:
         self.acc.start_step()
         history: list[IterationResidual] = []
         for k in range(1, s.max_iterations + 1):
-            self._rollback(saved)
+            self._restart(saved)
             hx = self._pass(x, t, dt, well_pressure)
-            history.append(self._residual(k, x, hx))
+            r = hx - x
+            history.append(self._residual(k, r, hx))
             if self._converged(history[-1]):
                 self._finish()
                 report = StepReport(time=t + dt, dt=dt, iterations=k, converged=True,
@@ -132,23 +135,32 @@ class SplitCoupler:
                 self._rollback(saved)
                 raise
             with self.timer("acceleration"):
-                x = self._unscale(self.acc.update(self._scale(x), self._scale(hx)))
+                x = self._accelerate(x, hx, r)
         self._rollback(saved)
         raise CouplingDidNotConverge(
             f"{s.scheme} coupling did not converge in {s.max_iterations} iterations",
             time=t, dt=dt, history=tuple(history))
 
     def _start_vector(self) -> Vec:
+        """x⁰ = (pⁿ, σ̄ⁿ[, ε_vⁿ]), and the per-entry scale that makes the blocks count alike."""
         p = self.flow.get("pressure")
         sig = self.flow.get("reference_mean_total_stress")
-        self._p_scale = max(float(np.max(np.abs(p))), 1.0)
-        self._s_scale = max(float(np.max(np.abs(sig))), 1.0)
+        scales = [max(float(np.max(np.abs(p))), 1.0), max(float(np.max(np.abs(sig))), 1.0)]
         parts = [p, sig]
         if self._with_eps:
             eps = self.mechanics.get("volumetric_strain")
-            self._e_scale = max(float(np.max(np.abs(eps))), 1e-12)
+            scales.append(max(float(np.max(np.abs(eps))), 1e-12))
             parts.append(eps)
+        self._scales = np.concatenate([np.full(v.size, sc) for v, sc in zip(parts, scales, strict=True)])
+        self._weights = 1.0 / self._scales
         return np.concatenate(parts)
+
+    def _restart(self, saved: tuple[ComponentState, ComponentState]) -> None:
+        """Roll back before a pass; a memoryless mechanics needs no rollback between passes."""
+        with self.timer("exchange"):
+            self.flow.set_state(saved[0])
+            if not getattr(self.mechanics, "memoryless", False):
+                self.mechanics.set_state(saved[1])
 
     def _rollback(self, saved: tuple[ComponentState, ComponentState]) -> None:
         with self.timer("exchange"):
@@ -188,44 +200,47 @@ class SplitCoupler:
         self.mechanics.do_step(t, dt)
         with self.timer("exchange"):
             eps = self.mechanics.get("volumetric_strain") if eps_iter is not None else None
-            return self.mechanics.get("mean_total_stress"), eps
+            self._last_sigma = self.mechanics.get("mean_total_stress")
+            return self._last_sigma, eps
 
     def _finish(self) -> None:
-        """Close the step: σ̄^{n+1} is the mechanics output, consistent with p^{n+1}."""
+        """Close the step: σ̄^{n+1} is the mechanics output of the last pass, consistent with p^{n+1}."""
         if self._flow_first:
-            self.flow.set("reference_mean_total_stress", self.mechanics.get("mean_total_stress"))
+            self.flow.set("reference_mean_total_stress", self._last_sigma)
         self.acc.end_step()
 
     # -- measures -----------------------------------------------------------------------
+    def _accelerate(self, x: Vec, hx: Vec, r: Vec) -> Vec:
+        """x^{k+1}: on the scaled vectors, or weighted in place of scaling where the scheme allows it."""
+        if getattr(self.acc, "takes_weights", False):
+            return self.acc.update(x, hx, weights=self._weights, r=r)
+        return self._unscale(self.acc.update(self._scale(x), self._scale(hx)))
+
     def _scale(self, x: Vec) -> Vec:
-        y = x.copy()
-        n, c = self._n_p, self._n_c
-        y[:n] /= self._p_scale
-        y[n:n + c] /= self._s_scale
-        if self._with_eps:
-            y[n + c:] /= self._e_scale
-        return y
+        """A fresh x / scale, entry by entry (one pass)."""
+        return x / self._scales
 
     def _unscale(self, y: Vec) -> Vec:
-        x = y.copy()
-        n, c = self._n_p, self._n_c
-        x[:n] *= self._p_scale
-        x[n:n + c] *= self._s_scale
-        if self._with_eps:
-            x[n + c:] *= self._e_scale
-        return x
+        return y * self._scales
 
-    def _residual(self, k: int, x: Vec, hx: Vec) -> IterationResidual:
+    def _residual(self, k: int, r: Vec, hx: Vec) -> IterationResidual:
+        """Convergence measures of r = H(x) − x for p and σ̄."""
         n, c = self._n_p, self._n_c
-        dp, ds = hx[:n] - x[:n], hx[n:n + c] - x[n:n + c]
-        if not (np.all(np.isfinite(hx))):
+        dp, ds = r[:n], r[n:n + c]
+        # ‖v‖ = √(v·v) as numpy computes it, each norm once; finite squares of p and σ̄
+        # imply finite p and σ̄ parts of H(x), so the full finiteness scan is rarely needed
+        hp, hs = hx[:n], hx[n:n + c]
+        sq = (dp.dot(dp), ds.dot(ds), hp.dot(hp), hs.dot(hs))
+        finite = np.all(np.isfinite(sq)) and np.all(np.isfinite(hx[n + c:]))
+        if not finite and not np.all(np.isfinite(hx)):
             return IterationResidual(k, np.inf, np.inf, np.inf, np.inf)
+        ndp, nds, nhp, nhs = (float(np.sqrt(v)) for v in sq)
         return IterationResidual(
             iteration=k,
-            pressure_rms=float(np.linalg.norm(dp) / np.sqrt(dp.size)),
-            pressure_rel=float(np.linalg.norm(dp) / max(np.linalg.norm(hx[:n]), 1e-300)),
-            stress_rms=float(np.linalg.norm(ds) / np.sqrt(ds.size)),
-            stress_rel=float(np.linalg.norm(ds) / max(np.linalg.norm(hx[n:n + c]), 1e-300)),
+            pressure_rms=ndp / np.sqrt(dp.size),
+            pressure_rel=ndp / max(nhp, 1e-300),
+            stress_rms=nds / np.sqrt(ds.size),
+            stress_rel=nds / max(nhs, 1e-300),
         )
 
     def _converged(self, r: IterationResidual) -> bool:

@@ -62,3 +62,62 @@ def test_get_returns_copies(sim):
     p = sim.flow.get("pressure")
     p[:] = -1.0
     assert not np.array_equal(sim.flow.get("pressure"), p)
+
+
+def _counting_set_state(component):
+    calls = []
+    original = component.set_state
+
+    def set_state(state):
+        calls.append(state)
+        original(state)
+
+    component.set_state = set_state
+    return calls
+
+
+def test_memoryless_mechanics_is_not_rolled_back_between_passes(make_mandel):
+    skip, _, _ = make_mandel(h=5.0)
+    full, _, _ = make_mandel(h=5.0)
+    full.mechanics.memoryless = False  # as an FMU without the declaration: rolled back every pass
+    calls = _counting_set_state(skip.mechanics)
+    skip.run(dt=10.0, n_steps=3)
+    full.run(dt=10.0, n_steps=3)
+    assert calls == []
+    assert skip.iterations == full.iterations
+    for name in ("pressure", "displacement"):  # bit for bit: the declaration holds
+        assert np.array_equal(skip.field(name), full.field(name)), name
+
+
+def test_failed_step_rolls_back_memoryless_mechanics(make_mandel):
+    from coupler import CouplingDidNotConverge, CouplingSettings
+
+    sim, _, _ = make_mandel(h=5.0, coupling=CouplingSettings(rel_tol=1e-12, max_iterations=3))
+    before = sim.mechanics.get_state()
+    with pytest.raises(CouplingDidNotConverge):
+        sim.step(10.0)
+    after = sim.mechanics.get_state()
+    assert after.time == before.time
+    for k in before.fields:
+        assert np.array_equal(after.fields[k], before.fields[k]), k
+
+
+@pytest.mark.parametrize("component", ["flow", "mechanics"])
+def test_restoring_the_same_snapshot_again_restores_everything(sim, component, rng):
+    """set_state may skip fields not replaced since this snapshot was last taken or restored;
+    whatever happened in between (inputs, steps, another snapshot), every field comes back."""
+    c = getattr(sim, component)
+    state = c.get_state()
+    other_inputs = [k for k, v in c.variables.items() if v.causality.value == "input" and v.location.value == "cell"]
+    for round_ in range(3):
+        for name in other_inputs:
+            c.set(name, rng.uniform(0.5, 1.0, c.n_cells))
+        c.do_step(sim.time, 10.0)
+        if round_ == 1:
+            c.set_state(c.get_state())  # another snapshot in between
+        c.set_state(state)
+        now = c.get_state()
+        assert now.time == state.time
+        assert set(now.fields) == set(state.fields)
+        for k in state.fields:
+            assert np.array_equal(now.fields[k], state.fields[k]), (round_, k)

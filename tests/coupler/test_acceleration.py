@@ -1,0 +1,69 @@
+"""Anderson/IQN-ILS against a direct least-squares reference.
+
+The implementation keeps the Gram matrix up to date one row per iteration and may weight
+the fit instead of scaling the vectors; both must reproduce the textbook iteration
+x^{k+1} = H(x^k) + W c, c = argmin ‖V c + r_k‖ over the last ``depth`` differences, taken
+on the scaled vectors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coupler.acceleration import Anderson
+
+
+def _linear_map(rng, n_p=30, n_s=40):
+    """H(x) = A x + b, a contraction, on two blocks whose magnitudes differ by 1e6."""
+    n = n_p + n_s
+    Q, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    A = Q @ np.diag(rng.uniform(0.3, 0.95, n)) @ Q.T
+    scale = np.concatenate([np.full(n_p, 1e6), np.full(n_s, 1.0)])
+    A = scale[:, None] * A / scale[None, :]  # same contraction in the scaled variables
+    b = scale * rng.standard_normal(n)
+    return (lambda x: A @ x + b), scale
+
+
+def _reference(H, x, scale, depth, n_it):
+    """IQN-ILS on the scaled vectors with numpy's least squares."""
+    xs, out, R, Hs = x / scale, [], [], []
+    for _ in range(n_it):
+        hs = H(xs * scale) / scale
+        r = hs - xs
+        R.append(r)
+        Hs.append(hs)
+        if len(R) == 1:
+            xs = hs
+        else:
+            V = np.diff(np.array(R[-depth - 1:]), axis=0).T
+            W = np.diff(np.array(Hs[-depth - 1:]), axis=0).T
+            c = np.linalg.lstsq(V, -r, rcond=None)[0]
+            xs = hs + W @ c
+        out.append(xs * scale)
+    return out
+
+
+@pytest.mark.parametrize("weighted", [True, False], ids=["weights", "scaled-vectors"])
+def test_anderson_matches_least_squares_reference(rng, weighted):
+    H, scale = _linear_map(rng)
+    depth, n_it = 3, 10  # the ring wraps after 3 columns
+    x0 = scale * rng.standard_normal(scale.size)
+    ref = _reference(H, x0, scale, depth, n_it)
+    acc = Anderson(depth=depth)
+    acc.start_step()
+    x = x0
+    for k in range(n_it):
+        hx = H(x)
+        x = acc.update(x, hx, weights=1.0 / scale) if weighted else acc.update(x / scale, hx / scale) * scale
+        # normal equations of a well-conditioned 70×3 problem (κ(G) ≲ 1e4 here) against
+        # lstsq's QR: agreement to ~1e-10 of the iterate's size
+        np.testing.assert_allclose(x, ref[k], rtol=0, atol=1e-9 * np.abs(ref[k]).max(), err_msg=f"iteration {k}")
+
+
+def test_weights_are_refused_with_reuse():
+    acc = Anderson(depth=3, reuse=1)
+    acc.start_step()
+    x = np.ones(4)
+    with pytest.raises(ValueError, match="weights need reuse = 0"):
+        acc.update(x, 2 * x, weights=np.ones(4))
