@@ -168,6 +168,8 @@ class ComponentBase:
     #: others, such as the pressure that changes every iteration, bump their version on every
     #: ``set``, without the cost of a comparison
     _tracked_inputs: frozenset[str] = frozenset()
+    #: outputs whose ``_output`` builds a new array on every call, so ``get`` need not copy it
+    _fresh_outputs: frozenset[str] = frozenset()
 
     def __init__(self, n_nodes: int, n_cells: int) -> None:
         self._n_nodes = int(n_nodes)
@@ -274,7 +276,10 @@ class ComponentBase:
         if var is None:
             raise InputError(f"{self.name}: unknown variable '{name}'; known {sorted(self._vars)}")
         if var.causality is Causality.OUTPUT:
-            return np.array(self._output(name), dtype=float, copy=True)
+            out = self._output(name)
+            if name in self._fresh_outputs:  # a new array nobody else holds: no second copy
+                return np.asarray(out, dtype=float)
+            return np.array(out, dtype=float, copy=True)
         return np.array(self._inputs[name], copy=True)
 
     def _output(self, name: str) -> NDArray[np.float64]:  # pragma: no cover - abstract

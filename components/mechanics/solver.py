@@ -103,6 +103,7 @@ class MechanicsSolver(ComponentBase):
     memoryless = True
     _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
     _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate"})
+    _fresh_outputs = frozenset({"mean_total_stress", "volumetric_strain", "strain", "displacement"})
 
     def __init__(self, domain: Domain, material: PoroMaterial, params: MechanicsParams) -> None:
         if material.n_cells != domain.n_cells:

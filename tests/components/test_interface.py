@@ -87,3 +87,23 @@ def test_state_of_other_component_rejected(pair):
     f.setup()
     with pytest.raises(InputError, match="belongs to 'flow'"):
         m.set_state(f.get_state())
+
+
+def test_every_output_is_returned_as_an_unshared_array(pair):
+    """get() copies what the component keeps; outputs built afresh are handed over uncopied,
+    so writing into any returned array must never reach the component or a later get()."""
+    m, f = pair
+    for c in pair:
+        c.setup(0.0)
+    m.set("pressure", np.linspace(0, 1e6, m.n_nodes))
+    m.do_step(0.0, 1.0)
+    f.set("well_pressure", 1e6)
+    f.do_step(0.0, 1.0)
+    for c in pair:
+        for name, v in c.variables.items():
+            if v.causality is not Causality.OUTPUT:
+                continue
+            first = c.get(name)
+            keep = first.copy()
+            first[...] = -7.0
+            assert np.array_equal(c.get(name), keep), f"{c.name}.{name}"
