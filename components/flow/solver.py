@@ -58,6 +58,11 @@ class FlowSystem:
     values: NDArray[np.float64]
 
 
+def _abs_max(a: NDArray[np.float64]) -> float:
+    """max |a| without a temporary array."""
+    return float(max(a.max(), -a.min())) if a.size else 0.0
+
+
 def _without_zeros(data: NDArray[np.float64], pattern: sp.csr_matrix) -> sp.csr_matrix:
     """CSR matrix with ``pattern``'s structure and ``data``, zeros dropped.
 
@@ -292,11 +297,12 @@ class FlowSolver(ComponentBase):
         is what this did before), so the factorised matrix is bit-for-bit the same.
         """
         c = self._coefficient_data()
-        S_data = (c["M_S"] + c["M_L"]) + dt * c["A"]
+        S_data = c["M_S"] + c["M_L"]
+        S_data += dt * c["A"]
         Rn_data = c["M_S"] + c["M_K"]
         if c["A_b"] is not None:
-            S_data = S_data + c["A_b"]
-            Rn_data = Rn_data + c["A_b"]
+            S_data += c["A_b"]
+            Rn_data += c["A_b"]
         self._S = S = self._pattern_matrix(S_data)
         # right-hand side operators: rhs = R_n p^n + R_k p^k − C_K (σ̄^k − σ̄^n)
         self._R_n = self._pattern_matrix(Rn_data)
@@ -308,9 +314,9 @@ class FlowSolver(ComponentBase):
 
     def _iterate_operator(self, c: dict[str, NDArray[np.float64]]) -> sp.csr_matrix | None:
         """R_k = M_L − M_K, or None where L = α²/K_b makes it vanish (to rounding)."""
-        R_k = self._pattern_matrix(c["M_L"] - c["M_K"])
-        scale = max(np.abs(c["M_K"]).max(), np.abs(c["M_L"]).max(), 1e-300)
-        return R_k if R_k.nnz and np.abs(R_k.data).max() > 1e-13 * scale else None
+        diff = c["M_L"] - c["M_K"]
+        scale = max(_abs_max(c["M_K"]), _abs_max(c["M_L"]), 1e-300)
+        return self._pattern_matrix(diff) if _abs_max(diff) > 1e-13 * scale else None
 
     def _step_constants(self) -> tuple:
         """(R_n pⁿ on free nodes, on Dirichlet nodes, S_fd p_D, p_D): fixed within a step.
