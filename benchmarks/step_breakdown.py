@@ -3,11 +3,12 @@
 Problem: Mandel's quarter specimen (physics.md §3.3, Mikelić–Wang–Wheeler set), P1-P1,
 fixed-stress with AA(5), rel. tolerance 1e-8, structured meshes from ~1e3 to ~1e6 unknowns.
 Each size runs ``--steps`` steps of 25 s from the undrained state; the first step carries the
-one-off assembly and factorisation, later steps only solves.
+flow's assembly and factorisation for the new Δt, later steps only solves. Every column is the
+median of ``--repeats`` fresh runs, in wall time and in process CPU time.
 
 Writes ``docs/step-breakdown.csv`` and ``docs/step-breakdown.md`` (with the machine).
 
-    python benchmarks/step_breakdown.py [--max-unknowns 1.1e6] [--steps 3]
+    python benchmarks/step_breakdown.py [--max-unknowns 1.1e6] [--steps 3] [--repeats 3]
 """
 
 from __future__ import annotations
@@ -44,9 +45,19 @@ def machine() -> str:
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
 
 
-def run_size(nx: int, steps: int) -> dict:
+PHASES = {  # row key: (timer, phase) pairs summed over both components / the coupler
+    "assembly": (("m", "assembly"), ("f", "assembly")),
+    "factorization": (("m", "factorization"), ("f", "factorization")),
+    "solves": (("m", "solve"), ("f", "solve")),
+    "rhs": (("m", "rhs"), ("f", "rhs")),
+    "exchange": (("c", "exchange"),),
+    "acceleration": (("c", "acceleration"),),
+}
+
+
+def build(nx: int) -> Simulation:
+    """Mandel's quarter specimen on an nx × nx/10 mesh, undrained start (equilibrated)."""
     ny = max(2, nx // 10)
-    t0 = time.perf_counter()
     d = rectangle(A, B, A / nx, nx=nx, ny=ny)
     consts = exact.BiotConstants(lam=1.65e9, mu=2.475e9, alpha=1.0, biot_modulus=1 / 6.0606e-11,
                                  permeability=9.869e-14, viscosity=1e-3)
@@ -55,51 +66,113 @@ def run_size(nx: int, steps: int) -> dict:
     p0 = exact.mandel_initial_pressure(a=A, force=F, consts=consts)
     mech = MechanicsParams(equilibrate_at_start=True, boundary_conditions=(
         Roller(boundary="left"), Roller(boundary="bottom"), RigidPlate(boundary="top", force=F)))
-    sim = Simulation.build(d, mat, mech, FlowParams(drained=("right",)), CouplingSettings(rel_tol=1e-8),
-                           initial_pressure=p0)
+    return Simulation.build(d, mat, mech, FlowParams(drained=("right",)), CouplingSettings(rel_tol=1e-8),
+                            initial_pressure=p0)
+
+
+def measure(nx: int, steps: int) -> dict:
+    """One fresh run of ``steps`` steps: wall and CPU time per phase, summed over the steps."""
+    t0 = time.perf_counter()
+    sim = build(nx)
     setup = time.perf_counter() - t0
-    timers = (sim.mechanics.timer, sim.flow.timer, sim.coupler.timer)
-    for tm in timers:
+    timers = {"m": sim.mechanics.timer, "f": sim.flow.timer, "c": sim.coupler.timer}
+    for tm in timers.values():
         tm.reset()
-    walls, its = [], []
+    wall = cpu = 0.0
+    its = []
     for _ in range(steps):
-        t1 = time.perf_counter()
-        r = sim.step(25.0)
-        walls.append(time.perf_counter() - t1)
-        its.append(r.iterations)
-    m, f, c = (tm.totals for tm in timers)
-    total = sum(walls)
-    solves = m["solve"] + f["solve"]
-    row = {
-        "unknowns": sim.mechanics.ndof + d.n_nodes,
-        "nodes": d.n_nodes,
-        "setup_s": setup,
-        "steps": steps,
-        "iterations_per_step": float(np.mean(its)),
-        "step_s_mean": total / steps,
-        "assembly_s": m["assembly"] + f["assembly"],
-        "factorization_s": m["factorization"] + f["factorization"],
-        "solves_s": solves,
-        "rhs_s": m["rhs"] + f["rhs"],
-        "exchange_s": c["exchange"],
-        "acceleration_s": c["acceleration"],
-        "non_solve_fraction": (total - solves) / total,
-        "non_linear_solver_fraction": (total - solves - m["factorization"] - f["factorization"]) / total,
-    }
+        w0, c0 = time.perf_counter(), time.process_time()
+        its.append(sim.step(25.0).iterations)
+        wall += time.perf_counter() - w0
+        cpu += time.process_time() - c0
+    row = {"unknowns": int(sim.mechanics.ndof + sim.domain.n_nodes), "nodes": int(sim.domain.n_nodes),
+           "setup_s": setup, "steps": steps, "iterations_per_step": float(np.mean(its)),
+           "step_s_mean": wall / steps, "step_cpu_s_mean": cpu / steps}
+    for clock, total, attr in (("", wall, "totals"), ("cpu_", cpu, "cpu_totals")):
+        t = {k: sum(getattr(timers[c], attr)[ph] for c, ph in pairs) for k, pairs in PHASES.items()}
+        for k, v in t.items():
+            row[f"{clock}{k}_s"] = v
+        row[f"{clock}non_solve_fraction"] = (total - t["solves"]) / total
+        # the target's measure: everything but the linear solves (factorisation + back-substitution)
+        row[f"{clock}non_linear_solver_fraction"] = (total - t["solves"] - t["factorization"]) / total
     return row
+
+
+def run_size(nx: int, steps: int, repeats: int) -> dict:
+    """Median over ``repeats`` fresh runs of every timing column (iterations must agree)."""
+    runs = [measure(nx, steps) for _ in range(repeats)]
+    if len({r["iterations_per_step"] for r in runs}) != 1:
+        raise RuntimeError(f"nx={nx}: iteration counts differ between repeats")
+    row = {k: (runs[0][k] if k in ("unknowns", "nodes", "steps", "iterations_per_step")
+               else float(np.median([r[k] for r in runs]))) for k in runs[0]}
+    row["repeats"] = repeats
+    return row
+
+
+def table(rows: list[dict], clock: str) -> list[str]:
+    """Markdown table of one clock ("" wall, "cpu_" CPU)."""
+    lines = [
+        "| unknowns | it./step | step (mean) [s] | factorisation [s] | back-substitutions [s] | assembly [s] "
+        "| rhs [s] | exchange [s] | acceleration [s] | all but back-substitutions "
+        "| **all but linear solves** |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    step = "step_s_mean" if clock == "" else "step_cpu_s_mean"
+    for r in rows:
+        c = clock
+        lines.append(
+            f"| {r['unknowns']:,} | {r['iterations_per_step']:.1f} | {r[step]:.3f} | "
+            f"{r[c + 'factorization_s']:.3f} | {r[c + 'solves_s']:.3f} | {r[c + 'assembly_s']:.3f} | "
+            f"{r[c + 'rhs_s']:.3f} | {r[c + 'exchange_s']:.3f} | {r[c + 'acceleration_s']:.3f} | "
+            f"{100 * r[c + 'non_solve_fraction']:.1f} % | **{100 * r[c + 'non_linear_solver_fraction']:.1f} %** |"
+        )
+    return lines
+
+
+def verdict(rows: list[dict]) -> list[str]:
+    """One line per size ≥ 1e5: is the 10 % target met, on wall and on CPU time, and the
+    CPU time per coupling iteration of the linear solves and of everything else."""
+    out = []
+    for r in rows:
+        if r["unknowns"] < 1e5:
+            continue
+        w, c = r["non_linear_solver_fraction"], r["cpu_non_linear_solver_fraction"]
+        met = "met" if max(w, c) < 0.10 else ("met on CPU time only" if c < 0.10 else "**not met**")
+        n_it = r["iterations_per_step"] * r["steps"]
+        solve = (r["cpu_solves_s"] + r["cpu_factorization_s"]) / n_it
+        rest = r["step_cpu_s_mean"] * r["steps"] / n_it - solve
+        out.append(f"* {r['unknowns']:,} unknowns: {100 * w:.1f} % (wall), {100 * c:.1f} % (CPU) — {met}. "
+                   f"Per coupling iteration (CPU): linear solves {1e3 * solve:.1f} ms (back-substitutions "
+                   f"and the amortised first-step factorisation), everything else {1e3 * rest:.1f} ms.")
+    return out
+
+
+def read_csv(path: Path) -> list[dict]:
+    """Rows written by :func:`main`, with their numbers parsed."""
+    with open(path, newline="") as fh:
+        return [{k: (int(v) if k in ("unknowns", "nodes", "steps", "repeats") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--max-unknowns", type=float, default=1.1e6)
     ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--render-only", action="store_true",
+                    help="rewrite step-breakdown.md from the existing step-breakdown.csv, no runs")
     args = ap.parse_args()
+    if args.render_only:
+        rows = read_csv(DOCS / "step-breakdown.csv")
+        args.steps, args.repeats = rows[0]["steps"], rows[0]["repeats"]
+        write_markdown(rows, args.steps, args.repeats)
+        return
     rows = []
     for nx in (20, 60, 200, 600, 1900):
         est = 3 * (nx + 1) * (nx // 10 + 1)
         if est > args.max_unknowns:
             break
-        row = run_size(nx, args.steps)
+        row = run_size(nx, args.steps, args.repeats)
         rows.append(row)
         print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     DOCS.mkdir(exist_ok=True)
@@ -108,33 +181,69 @@ def main() -> None:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
+    write_markdown(rows, args.steps, args.repeats)
+
+
+def write_markdown(rows: list[dict], steps: int, repeats: int) -> None:
+    """docs/step-breakdown.md from the rows: both tables, the definitions and the verdict."""
     lines = [
         "# Time per coupled step: where it goes",
         "",
         "Produced by `python benchmarks/step_breakdown.py`; raw numbers in `step-breakdown.csv`.",
-        f"Machine: {machine()}.",
+        f"Machine: {machine()} (shared with other jobs while measured).",
         "",
         "Mandel (P1-P1, fixed-stress + AA(5), rel. tol 1e-8), "
-        f"{args.steps} steps of 25 s per size; times summed over those steps except `step (mean)`.",
-        "The first step includes the one-off factorisations (the matrices do not change afterwards).",
+        f"{steps} steps of 25 s per size from the undrained state; times summed over those steps "
+        "except `step (mean)`.",
+        "The first step includes the flow factorisation for the new Δt and its matrices (the mechanics",
+        "is factorised at set-up); the matrices do not change afterwards. Every figure is the median",
+        f"of {repeats} fresh runs.",
         "",
-        "| unknowns | it./step | step (mean) [s] | factorisation [s] | solves [s] | rhs [s] | exchange [s] "
-        "| acceleration [s] | all but back-substitutions | all but factorisation and back-substitutions |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in rows:
-        lines.append(
-            f"| {r['unknowns']:,} | {r['iterations_per_step']:.1f} | {r['step_s_mean']:.3f} | "
-            f"{r['factorization_s']:.3f} | {r['solves_s']:.3f} | {r['rhs_s']:.3f} | {r['exchange_s']:.3f} | "
-            f"{r['acceleration_s']:.3f} | {100 * r['non_solve_fraction']:.1f} % | "
-            f"{100 * r['non_linear_solver_fraction']:.1f} % |"
-        )
-    lines += [
+        "**Linear solves** = factorisation + back-substitutions of both components (the calls to",
+        "`components.fem.Factorization` and its `solve`). **Everything else** is the step time minus",
+        "these: assembly of the step matrices, right-hand sides, exchange and rollback, acceleration,",
+        "convergence measures, mean total stress and the Python between them.",
         "",
-        "Columns: `rhs` = right-hand-side products in both solvers; `exchange` = get/set of fields and the",
-        "rollback (set_state) of both components every iteration; `acceleration` = Anderson update.",
-        "BLAS runs single-threaded inside the coupling loop (`coupler.fixed_stress`): with two OpenBLAS",
-        "threads on this shared machine the vector norms alone took 8 ms each at 1e5 unknowns.",
+        "Wall time:",
+        "",
+        *table(rows, ""),
+        "",
+        "CPU time of the process (`time.process_time`), same runs:",
+        "",
+        *table(rows, "cpu_"),
+        "",
+        "Columns: `assembly` = step matrices of the flow for the new Δt (first step only); `rhs` =",
+        "right-hand-side products in both solvers; `exchange` = get/set of fields (the mean total",
+        "stress is evaluated inside its get) and the rollback (set_state) — of the flow only, since the",
+        "quasi-static mechanics declares itself memoryless and is rolled back only if a step fails;",
+        "`acceleration` = Anderson update. The rest of a step (convergence measures, the displacement",
+        "from the reduced solution, Python) is in neither column but in the step time. BLAS runs",
+        "single-threaded inside the coupling loop (`coupler.fixed_stress`).",
+        "",
+        "Target of issue 2 — everything but the linear solves under 10 % of the coupled step time at",
+        "1e5 unknowns and above:",
+        "",
+        *verdict(rows),
+        "",
+        "Reading: the measure is unchanged from earlier versions of this file (the same script at",
+        "commit 63aae6a reported 28.8 % at 1.1e5 and 25.1 % at 1.1e6 unknowns, wall time, one run, on a",
+        "quieter machine: a step at 1.1e5 took 0.36 s of wall time then). What changed since: the",
+        "mechanics is not rolled back between passes, the flow restores only the fields a pass",
+        "replaced, its step matrices are summed on the fixed P1 pattern with the Δt-independent parts",
+        "kept, R_n pⁿ and S_fd p_D are computed once per step, Anderson makes one pass over V per",
+        "iteration and weights its fit instead of scaling copies, and the convergence measures and the",
+        "mean total stress are evaluated once per iteration.",
+        "Plain, Aitken and reuse iterations are bit-for-bit unchanged; Anderson without reuse differs",
+        "only by rounding in its Gram matrix (same iteration counts on every test problem).",
+        "",
+        "What is left outside the solves is mostly memory traffic rather than Python: per iteration a",
+        "few dozen passes over vectors of 1e5–1e6 entries (mechanics right-hand side and displacement,",
+        "mean total stress, flow right-hand side, the flow rollback, Anderson's V and W, the residual).",
+        "After each back-substitution has streamed its factor through the caches, these passes come from",
+        "main memory, and on this shared machine other jobs compete for the memory bus, so they cost more",
+        "than in a warm loop while the back-substitutions, memory-bound already, slow down less. The",
+        "ratio therefore depends on the load of the machine; it improves with size because the solves",
+        "grow faster than the vectors.",
     ]
     (DOCS / "step-breakdown.md").write_text("\n".join(lines) + "\n")
 
