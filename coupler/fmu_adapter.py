@@ -54,8 +54,8 @@ from fmu.bundle import DATA_DIR, SPEC_FILE, load_build_info
 from fmu.naming import fmi_fields, variable_from_dict
 from fmu.spec import ComponentSpec
 
-__all__ = ["FmuComponent", "FmuError", "SerializedFmuState", "fmu_simulation", "open_fmu_pair",
-           "scene_fmu_simulation"]
+__all__ = ["FmuComponent", "FmuError", "SerializedFmuState", "check_fmu_scene", "fmu_simulation",
+           "open_fmu_pair", "scene_fmu_simulation"]
 
 
 class FmuError(RuntimeError):
@@ -570,6 +570,30 @@ def fmu_simulation(mechanics: FmuComponent, flow: FmuComponent, coupling: Any = 
                       schedule=schedule or WellSchedule(), time=start_time)
 
 
+def check_fmu_scene(scene: Any) -> None:
+    """Refuse, before any compute, scene settings that cannot run over FMUs (SceneError).
+
+    * ``topology.refinement.enabled``: tip refinement re-meshes, but an FMU's mesh is fixed
+      when it is exported; the controller runs on a mesh pre-refined along a band instead;
+    * ``coupling.scheme = "monolithic"``: the block solve needs the in-process operators.
+    """
+    from .scene import Issue, SceneError
+
+    issues = []
+    topo = scene.topology
+    if topo.enabled and topo.refinement.enabled:
+        issues.append(Issue("topology.refinement.enabled", True,
+                            "crack-tip refinement re-meshes, but an FMU's mesh is fixed at export; allowed over "
+                            "--fmu: false, with the mesh pre-refined along a band where the crack may grow "
+                            "([[mesh.refine]] shape = 'band' or 'fault')"))
+    if scene.coupling.scheme == "monolithic":
+        issues.append(Issue("coupling.scheme", "monolithic",
+                            "the monolithic block solve needs the in-process solvers; allowed over --fmu: "
+                            "'fixed_stress', 'fixed_strain', 'drained', 'undrained'"))
+    if issues:
+        raise SceneError(issues)
+
+
 def scene_fmu_simulation(scene: Any, fmu_dir: str | Path, state: Mapping[str, Any] | None = None) -> Any:
     """The FMU counterpart of :func:`coupler.build.build_simulation` (``tdfrac run SCENE --fmu DIR``).
 
@@ -579,6 +603,7 @@ def scene_fmu_simulation(scene: Any, fmu_dir: str | Path, state: Mapping[str, An
     """
     from .build import build_components, build_schedule, damaged_inputs, initial_damage
 
+    check_fmu_scene(scene)
     comps = build_components(scene)
     domain = state["domain"] if state is not None else comps.domain
     material = state["material"] if state is not None else comps.material
