@@ -6,7 +6,10 @@ coupler (Anderson acceleration) runs
 
 * in-process: :meth:`coupler.Simulation.build` on :class:`MechanicsSolver`/:class:`FlowSolver`;
 * through FMUs: :func:`fmu.export.export_all`, then :func:`coupler.fmu_adapter.open_fmu_pair`
-  and :func:`coupler.fmu_adapter.fmu_simulation` (FMI 2 and/or FMI 3).
+  and :func:`coupler.fmu_adapter.fmu_simulation` (FMI 2 and/or FMI 3), with either exchange
+  path of :class:`coupler.fmu_adapter.FmuComponent`: ``fmi`` (plain ``fmi2SetReal``/``GetReal``,
+  ``fmi3Set/GetFloat64`` — what any importer does) and ``direct`` (the same-interpreter fast
+  path to the FMU's tdfrac facade).
 
 Two scenarios: ``plain`` (fixed material: after the first step every coupling iteration is
 two back-substitutions with reused factorisations, the lightest possible compute) and
@@ -17,12 +20,12 @@ Reported per path: export and load times (one-off), initialisation, stepping tim
 process CPU), the stepping ratio FMU / in-process (target ≤ 1.15), the time spent in the
 adapter's FMI calls other than ``doStep`` (transfers and state handling), the iteration
 counts and the largest relative field difference. Each path runs ``--repeat`` times, order
-alternated, and the minimum is kept (the machine is shared; timings are noisy). BLAS runs
+alternated, and the median is reported (the machine is shared; timings are noisy). BLAS runs
 single-threaded (``--threads``) so that other jobs on the machine do not oversubscribe it.
 
 Usage::
 
-    python benchmarks/fmu_overhead.py --n 99 --steps 5 --fmi 2 3 --out docs
+    python benchmarks/fmu_overhead.py --n 99 --steps 5 --fmi 2 3 --exchange fmi direct --out docs
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams, Roller, Traction
 from components.mesh import rectangle
 from coupler import CouplingSettings, Simulation
-from coupler.fmu_adapter import FmuComponent, fmu_simulation, open_fmu_pair
+from coupler.fmu_adapter import FmuComponent, FmuError, fmu_simulation, open_fmu_pair
 from fmu.export import export_all
 from fmu.spec import ComponentSpec
 
@@ -142,11 +145,13 @@ class _CallTimer:
             setattr(FmuComponent, name, orig)
 
 
-def _run_fmu(folder: Path, version: int, coupling: CouplingSettings, dt: float, n_steps: int,
+def _run_fmu(folder: Path, version: int, exchange: str, coupling: CouplingSettings, dt: float, n_steps: int,
              on_step=None) -> tuple[Run, float]:
     t0 = time.perf_counter()
-    mech, flow = open_fmu_pair(folder)
+    mech, flow = open_fmu_pair(folder, exchange=exchange)
     t1 = time.perf_counter()
+    if mech.exchange != exchange or flow.exchange != exchange:
+        raise RuntimeError(f"asked for exchange {exchange!r}, got {mech.exchange!r}/{flow.exchange!r}")
     try:
         with _CallTimer() as timer:
             sim = fmu_simulation(mech, flow, coupling)
@@ -155,11 +160,29 @@ def _run_fmu(folder: Path, version: int, coupling: CouplingSettings, dt: float, 
             sim.run(dt=dt, n_steps=n_steps, on_step=on_step)
             t3, c3 = time.perf_counter(), time.process_time()
         fields = {f: sim.field(f) for f in FIELDS}
-        return (Run(f"FMI {version}", t2 - t1, t3 - t2, c3 - c2, sim.iterations, fields, dict(timer.total)),
-                t1 - t0)
+        return (Run(_path_name(version, exchange), t2 - t1, t3 - t2, c3 - c2, sim.iterations, fields,
+                    dict(timer.total)), t1 - t0)
     finally:
         mech.close()
         flow.close()
+
+
+def _reused(folder: Path, spec: ComponentSpec):
+    """The export in ``folder`` if it holds both FMUs for this spec's mesh and parameters, else None."""
+    from types import SimpleNamespace
+
+    mech, flow = folder / "mechanics.fmu", folder / "flow.fmu"
+    if not (mech.exists() and flow.exists()):
+        return None
+    try:
+        with FmuComponent(mech, exchange="fmi") as comp:
+            same = comp.spec.sha256() == spec.sha256()
+    except FmuError as e:  # e.g. exported by other tdfrac code (the bundle check refuses it)
+        raise SystemExit(f"--export-dir {folder.parent}: cannot reuse {folder} ({e}); delete it") from None
+    if not same:
+        raise SystemExit(f"--export-dir {folder.parent}: {folder} holds FMUs of another mesh or parameters; "
+                         "delete it")
+    return SimpleNamespace(mechanics=mech, flow=flow)
 
 
 def machine_info() -> dict[str, str]:
@@ -186,27 +209,40 @@ def machine_info() -> dict[str, str]:
     return info
 
 
-def _measure(spec, exports, versions, coupling, args, on_step):
-    best: dict[str, Run] = {}
-    best_cpu: dict[str, float] = {}
-    load_time: dict[int, float] = {}
+def _path_name(version: int, exchange: str) -> str:
+    return f"FMI {version}" + (" direct" if exchange == "direct" else "")
+
+
+@dataclass
+class Measured:
+    """All repeats of one path: medians of the timings, fields of the first run."""
+
+    runs: list[Run]
+    loads: list[float]
+
+    def median(self, key: str) -> float:
+        return float(np.median([getattr(r, key) for r in self.runs]))
+
+    def median_fmi_other(self) -> float:
+        return float(np.median([sum(t for k, t in r.fmi_calls.items() if k != "do_step") for r in self.runs]))
+
+
+def _measure(spec, exports, paths, coupling, args, on_step) -> tuple[dict[str, Measured], list[int]]:
+    """Every path ``args.repeat`` times, the order reversed every other repeat."""
+    out: dict[str, Measured] = {}
+    order = [("in-process", None, None), *paths]
     for r in range(args.repeat):
-        order = ["in-process", *versions]
-        runs = []
-        for what in (order if r % 2 == 0 else order[::-1]):  # alternate the order between repeats
-            if what == "in-process":
-                runs.append(_run_in_process(spec, coupling, args.dt, args.steps, on_step))
-                continue
-            run, load = _run_fmu(exports[what].mechanics.parent, what, coupling, args.dt, args.steps, on_step)
-            runs.append(run)
-            load_time[what] = min(load, load_time.get(what, np.inf))
-        for run in runs:
-            print(f"  repeat {r + 1}: {run.path:10s} init {run.init:6.2f} s, steps {run.steps:7.2f} s wall, "
-                  f"{run.steps_cpu:7.2f} s CPU, iterations {run.iterations}", flush=True)
-            if run.path not in best or run.steps < best[run.path].steps:
-                best[run.path] = run
-            best_cpu[run.path] = min(run.steps_cpu, best_cpu.get(run.path, np.inf))
-    return best, best_cpu, load_time
+        for name, version, exchange in (order if r % 2 == 0 else order[::-1]):
+            if version is None:
+                run, load = _run_in_process(spec, coupling, args.dt, args.steps, on_step), 0.0
+            else:
+                run, load = _run_fmu(exports[version].mechanics.parent, version, exchange, coupling, args.dt,
+                                     args.steps, on_step)
+            out.setdefault(name, Measured([], [])).runs.append(run)
+            out[name].loads.append(load)
+            print(f"  repeat {r + 1}: {run.path:14s} init {run.init:6.2f} s, steps {run.steps:7.3f} s wall, "
+                  f"{run.steps_cpu:7.3f} s CPU, iterations {run.iterations}", flush=True)
+    return {name: out[name] for name, _, _ in order}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -215,10 +251,15 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--dt", type=float, default=2.0, help="time step [s]")
     ap.add_argument("--fmi", type=int, nargs="+", default=[2, 3], choices=[2, 3])
+    ap.add_argument("--exchange", nargs="+", default=["fmi", "direct"], choices=["fmi", "direct"],
+                    help="FmuComponent exchange paths to time")
     ap.add_argument("--scenario", nargs="+", default=["plain", "damage"], choices=["plain", "damage"])
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", default="1", help="BLAS threads (set before numpy is imported)")
     ap.add_argument("--out", type=Path, default=None, help="folder for fmu-benchmark.md/.csv")
+    ap.add_argument("--export-dir", type=Path, default=None,
+                    help="keep the exported FMUs here and reuse them when their mesh hash matches "
+                         "(export times are then not measured)")
     ap.add_argument("--from-csv", type=Path, default=None,
                     help="only re-render fmu-benchmark.md in --out from an earlier fmu-benchmark.csv")
     args = ap.parse_args(argv)
@@ -230,45 +271,59 @@ def main(argv: list[str] | None = None) -> None:
     spec = make_spec(args.n)
     coupling = CouplingSettings()
     print(f"mesh: {spec.n_nodes} nodes, {spec.n_cells} cells; {args.steps} steps of {args.dt} s", flush=True)
-    tmp = Path(tempfile.mkdtemp(prefix="tdfrac_bench_"))
+    tmp = args.export_dir or Path(tempfile.mkdtemp(prefix="tdfrac_bench_"))
     rows = []
     try:
         exports, export_time, sizes = {}, {}, {}
         for v in args.fmi:
             t = time.perf_counter()
-            exports[v] = export_all(spec, tmp / f"fmi{v}", v, coupling=coupling)
+            exports[v] = _reused(tmp / f"fmi{v}", spec) or export_all(spec, tmp / f"fmi{v}", v, coupling=coupling)
             export_time[v] = time.perf_counter() - t
             sizes[v] = (exports[v].mechanics.stat().st_size + exports[v].flow.stat().st_size) / 1e6
             print(f"FMI {v}: export {export_time[v]:.1f} s, {sizes[v]:.1f} MB", flush=True)
+        paths = [(_path_name(v, e), v, e) for v in args.fmi for e in args.exchange]
         for scenario in args.scenario:
             print(f"scenario {scenario}", flush=True)
             on_step = damage_schedule(spec) if scenario == "damage" else None
-            best, best_cpu, load_time = _measure(spec, exports, args.fmi, coupling, args, on_step)
-            ref = best["in-process"]
-            for name, run in best.items():
-                v = None if name == "in-process" else int(name.split()[-1])
-                diff = max(float(np.max(np.abs(run.fields[f] - ref.fields[f])) / np.max(np.abs(ref.fields[f])))
-                           for f in FIELDS)
-                fmi_other = sum(t for k, t in run.fmi_calls.items() if k != "do_step")
-                rows.append({
-                    "scenario": scenario, "path": name, "nodes": spec.n_nodes, "cells": spec.n_cells,
-                    "steps": args.steps, "iterations": sum(run.iterations),
-                    "same_iterations": run.iterations == ref.iterations, "max_rel_field_diff": diff,
-                    "export_s": export_time.get(v, 0.0) if v else 0.0,
-                    "fmu_size_MB": sizes.get(v, 0.0) if v else 0.0, "load_s": load_time.get(v, 0.0) if v else 0.0,
-                    "init_s": run.init, "steps_s": run.steps, "ratio_steps": run.steps / ref.steps,
-                    "steps_cpu_s": best_cpu[name], "ratio_steps_cpu": best_cpu[name] / best_cpu["in-process"],
-                    "ratio_init_plus_steps": (run.init + run.steps) / (ref.init + ref.steps),
-                    "fmi_transfer_state_s": fmi_other,
-                    "fmi_transfer_state_ms_per_iteration": 1e3 * fmi_other / max(sum(run.iterations), 1),
-                    "ms_per_iteration": 1e3 * run.steps / max(sum(run.iterations), 1),
-                })
+            measured = _measure(spec, exports, paths, coupling, args, on_step)
+            rows += _rows(scenario, spec, args, measured, export_time, sizes)
     finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if args.export_dir is None:
+            shutil.rmtree(tmp, ignore_errors=True)
     for row in rows:
         print({k: (round(v, 4) if isinstance(v, float) else v) for k, v in row.items()})
     if args.out is not None:
         write_report(args.out, rows, machine_info(), args)
+
+
+def _rows(scenario: str, spec: ComponentSpec, args: argparse.Namespace, measured: dict[str, Measured],
+          export_time: dict[int, float], sizes: dict[int, float]) -> list[dict]:
+    """One table row per path: medians over the repeats, ratios of medians."""
+    ref = measured["in-process"]
+    ref_run = ref.runs[0]
+    wall0, cpu0, init0 = ref.median("steps"), ref.median("steps_cpu"), ref.median("init")
+    rows = []
+    for name, m in measured.items():
+        v = None if name == "in-process" else int(name.split()[1])
+        run = m.runs[0]
+        diff = max(float(np.max(np.abs(r.fields[f] - ref_run.fields[f])) / np.max(np.abs(ref_run.fields[f])))
+                   for r in m.runs for f in FIELDS)
+        n_it = max(sum(run.iterations), 1)
+        wall, cpu, init, fmi_other = m.median("steps"), m.median("steps_cpu"), m.median("init"), m.median_fmi_other()
+        rows.append({
+            "scenario": scenario, "path": name, "nodes": spec.n_nodes, "cells": spec.n_cells,
+            "steps": args.steps, "repeats": len(m.runs), "iterations": sum(run.iterations),
+            "same_iterations": all(r.iterations == ref_run.iterations for r in m.runs), "max_rel_field_diff": diff,
+            "export_s": export_time.get(v, 0.0) if v else 0.0,
+            "fmu_size_MB": sizes.get(v, 0.0) if v else 0.0, "load_s": float(np.median(m.loads)),
+            "init_s": init, "steps_s": wall, "ratio_steps": wall / wall0,
+            "steps_cpu_s": cpu, "ratio_steps_cpu": cpu / cpu0,
+            "ratio_init_plus_steps": (init + wall) / (init0 + wall0),
+            "fmi_transfer_state_s": fmi_other,
+            "fmi_transfer_state_ms_per_iteration": 1e3 * fmi_other / n_it,
+            "ms_per_iteration": 1e3 * wall / n_it,
+        })
+    return rows
 
 
 def rows_from_csv(path: Path) -> tuple[list[dict], dict[str, str]]:
@@ -294,6 +349,12 @@ def rows_from_csv(path: Path) -> tuple[list[dict], dict[str, str]]:
     return rows, info
 
 
+def _verdict(r: dict) -> str:
+    met = "**met**" if r["ratio_steps"] <= 1.15 else "**not met**"
+    return (f"* {r['scenario']}, {r['path']}: {r['ratio_steps']:.2f}× wall, {r['ratio_steps_cpu']:.2f}× CPU "
+            f"— 1.15× {met}")
+
+
 def write_report(out: Path, rows: list[dict], info: dict[str, str], args: argparse.Namespace) -> None:
     """Write ``fmu-benchmark.csv`` (one row per path, machine info repeated) and ``fmu-benchmark.md``."""
     out.mkdir(parents=True, exist_ok=True)
@@ -314,50 +375,60 @@ def write_report(out: Path, rows: list[dict], info: dict[str, str], args: argpar
             "fmi_transfer_state_ms_per_iteration", "ratio_init_plus_steps", "init_s", "load_s", "export_s",
             "fmu_size_MB", "iterations", "same_iterations", "max_rel_field_diff")) + " |")
     machine = "\n".join(f"* {k}: {v}" for k, v in info.items())
-    summary = "\n".join(
-        f"* **{r['scenario']}, {r['path']}: {r['ratio_steps']:.2f}× wall, {r['ratio_steps_cpu']:.2f}× CPU**"
-        for r in rows if r["path"] != "in-process")
+    summary = "\n".join(_verdict(r) for r in rows if r["path"] != "in-process")
     text = f"""# FMU overhead benchmark
 
 Produced by `python benchmarks/fmu_overhead.py --n {args.n} --steps {args.steps} --dt {args.dt} --fmi \
-{' '.join(map(str, args.fmi))} --scenario {' '.join(args.scenario)} --repeat {args.repeat} --out docs`
-(issue 5). Raw numbers: `fmu-benchmark.csv`.
+{' '.join(map(str, args.fmi))} --exchange {' '.join(args.exchange)} --scenario {' '.join(args.scenario)} \
+--repeat {args.repeat} --out docs` (issue 5). Raw numbers: `fmu-benchmark.csv`.
 
 Scene: loaded, top-drained square, log-normal permeability, {rows[0]['nodes']} nodes and {rows[0]['cells']}
 cells (P1), {args.steps} coupled steps, fixed-stress split with Anderson acceleration. Scenario *plain*:
 fixed material, factorisations reused after the first step (lightest compute per iteration); scenario
 *damage*: a damaged band (ρ = 0.5) widens by one cell row per step through `set_cell_inputs` (what the
 topology controller does on a fixed mesh), so both components refactorise every step. The FMU runs drive the
-same `SplitCoupler` over two `FmuComponent`s (fmpy low-level API, raw ctypes transfers into persistent numpy
-buffers, `get/setFMUstate` rollback at every iteration, one serialised state per component and step).
+same `SplitCoupler` over two `FmuComponent`s (fmpy low-level API, `doStep` and `get/setFMUstate` rollback at
+every iteration, one serialised state per component and step) with one of two exchange paths:
 
-Stepping time FMU / in-process (target ≤ 1.15):
+* **FMI 2 / FMI 3**: plain `fmi2SetReal`/`fmi2GetReal` (`fmi3SetFloat64`/`fmi3GetFloat64`) with value
+  references and values in persistent numpy buffers — what any FMI importer can do;
+* **… direct**: the same FMUs, with whole variables handed as numpy arrays to the FMU's tdfrac facade,
+  which runs in the same interpreter (`FmuComponent(exchange="auto")`, the default when available).
+  Everything but the value transfer stays an FMI call; `tests/fmu/test_exchange.py` checks that both
+  paths give the same values, and `tests/fmu/test_fmu_integration.py` the same coupled run.
+
+On both paths the flow's `pressure_iterate` is not sent while the flow ignores it (cell-wise
+L = α²/K_b, scale 1: `coupler.fmu_adapter.pressure_iterate_redundant`), only once per step before the
+FMU state is taken.
+
+Stepping time FMU / in-process, medians of {args.repeat} repeats (target ≤ 1.15 in wall time):
 
 {summary}
 
-Times are the minimum over {args.repeat} repeats (order alternated) on a shared 2-core machine with
-other jobs running, BLAS single-threaded: wall times carry ±10–30 % noise; the CPU time of this
-process is the steadier measure.
+Repeats alternate the order of the paths, on a shared 2-core machine with other jobs running, BLAS
+single-threaded: wall times carry ±10–30 % noise (more when the machine is busy: compare wall with CPU);
+the CPU time of this process is the steadier measure.
 
 {chr(10).join(table)}
 
 * *steps*: wall and process CPU time of `Simulation.run`; *init*: components set up and the initial stress handed over
   (`Simulation.build` / `fmu_simulation`); *load*: unzip, read the model description, instantiate
-  (FMU only, one-off); *export*: `export_all` of both FMUs and the SSP (one-off).
+  (FMU only, one-off); *export*: `export_all` of both FMUs and the SSP (one-off; 0 when reused).
 * *FMI set/get/state*: wall time inside the adapter's `set`, `get`, `get_state` and `set_state` (value
   transfers and FMU-state handling) per coupling iteration; `doStep` (the solves) is excluded.
 * FMI 2 exchanges fields as one Real scalar per entry, so its model description lists every entry
   (export and load grow with the mesh); FMI 3 uses one array per field.
 
-Where the extra time goes: every coupling iteration moves the flow inputs (σ̄ on cells, the pressure
-iterate on nodes) in, the pressure out, the pressure into the mechanics and σ̄ out, about 40 000 values
-in and 30 000 out at this mesh size. pythonfmu's and pythonfmu3's native layers hand each call's values
-to Python as lists (one float object per value, plus one int per value reference in FMI 2), which the
-facade converts to numpy and back. That cost (column *FMI set/get/state*) does not depend on the
-solver work, so the ratio is largest when an iteration is cheapest (*plain*: two back-substitutions
-with reused factorisations) and approaches 1 as the work per iteration grows (*damage*: refactorisation
-every step). Rollback itself is cheap: a live FMU-state handle is restored at every iteration and
-serialised only when a snapshot leaves the adapter.
+Where the extra time goes on the plain paths: every coupling iteration moves σ̄ (cells) into the flow,
+the pressure out of it and into the mechanics, and σ̄ out of the mechanics, about 40 000 values in and
+30 000 out at this mesh size. pythonfmu's and pythonfmu3's native layers hand each call's values to
+Python as lists (one float object per value, built with `Py_BuildValue`, plus one int per value
+reference in FMI 2), which the facade converts to numpy and back. That cost (column *FMI
+set/get/state*) does not depend on the solver work, so the ratio is largest when an iteration is
+cheapest (*plain*: two back-substitutions with reused factorisations) and approaches 1 as the work per
+iteration grows (*damage*: refactorisation every step). The direct path skips exactly that conversion.
+Rollback itself is cheap: a live FMU-state handle is restored at every iteration and serialised only
+when a snapshot leaves the adapter.
 
 Machine:
 

@@ -7,7 +7,17 @@ between steps run unchanged on FMUs:
 
 * **transfers** go through persistent numpy buffers and value-reference arrays, handed to
   ``fmi2GetReal``/``fmi2SetReal`` (``fmi3GetFloat64``/``fmi3SetFloat64``) as ctypes
-  pointers — no Python lists on the master side;
+  pointers — no Python lists on the master side (``exchange="fmi"``, what any importer does);
+* **same-interpreter fast path** (``exchange="auto"``, the default): when the FMU's tdfrac
+  facade runs in this interpreter (:func:`fmu.facade.direct_peer`), whole variables are
+  handed to it as numpy arrays instead, skipping the per-value Python lists that
+  pythonfmu's native layer builds for every ``fmi2SetReal``/``fmi2GetReal``. Everything else
+  (initialisation, ``doStep``, FMU state, rollback) stays FMI calls, and the values land
+  where ``fmi2SetReal`` puts them, so plain FMI reads see them (``tests/fmu``);
+* **redundant inputs are not sent**: while the flow's fixed-stress stabilisation is
+  L = α²/K_b cell-wise with scale 1, its step does not depend on ``pressure_iterate``
+  (:func:`pressure_iterate_redundant`); the adapter keeps the value and sends it only when it
+  matters again, or before an FMU state is taken (so states equal the in-process ones);
 * **rollback**: ``get_state`` takes an FMU state (``fmi2GetFMUstate``, a deep copy inside the
   FMU) and wraps it in a :class:`~components.interface.ComponentState` whose
   ``fmu_state`` field serialises it (``fmi2SerializeFMUstate``) the first time the snapshot
@@ -54,8 +64,28 @@ from fmu.bundle import DATA_DIR, SPEC_FILE, load_build_info
 from fmu.naming import fmi_fields, variable_from_dict
 from fmu.spec import ComponentSpec
 
-__all__ = ["FmuComponent", "FmuError", "SerializedFmuState", "check_fmu_scene", "fmu_simulation",
-           "open_fmu_pair", "scene_fmu_simulation"]
+__all__ = ["EXCHANGES", "FmuComponent", "FmuError", "SerializedFmuState", "check_fmu_scene", "fmu_simulation",
+           "open_fmu_pair", "pressure_iterate_redundant", "scene_fmu_simulation"]
+
+#: ``exchange`` modes of :class:`FmuComponent`: plain FMI calls only, the same-interpreter
+#: fast path when available, or the fast path required
+EXCHANGES = ("fmi", "auto", "direct")
+
+#: flow inputs held back by the adapter while :func:`pressure_iterate_redundant` holds
+_DEFERRABLE = frozenset({"pressure_iterate"})
+
+
+def pressure_iterate_redundant(params: Any, scale: float) -> bool:
+    """True when a flow step does not depend on its ``pressure_iterate`` input.
+
+    The flow's right-hand side carries (M_L − M_K) p^k (``components/flow/solver.py``): M_L is
+    the cell-mean mass matrix of L = s·α²/(ρ K_dr), M_K that of α²/(ρ K_b). With the cell-wise
+    L, K_dr = K_b (``bulk_modulus = "3d"``) and s = 1 both coefficients are the same
+    floating-point numbers for every ρ and α (1.0·x is exact), the difference is exactly
+    zero and the solver drops the term, so p^k has no effect at all (checked against the
+    solver in ``tests/fmu/test_exchange.py``).
+    """
+    return params.stabilisation == "cellwise" and params.bulk_modulus == "3d" and float(scale) == 1.0
 
 
 class FmuError(RuntimeError):
@@ -151,11 +181,19 @@ class FmuComponent:
         messages are kept, not printed, and shown in :class:`FmuError`.
     keep_states
         Number of live FMU-state handles kept for fast rollback.
+    exchange
+        ``"auto"`` (default): whole variables straight to the FMU's tdfrac facade when it runs
+        in this interpreter, plain FMI transfers otherwise; ``"fmi"``: plain
+        ``fmi2SetReal``/``fmi2GetReal`` (``fmi3*Float64``) only; ``"direct"``: the fast path,
+        or an error if it is not available. See :attr:`exchange`.
     """
 
     def __init__(self, path: str | Path, *, instance_name: str | None = None, logging_on: bool = True,
-                 keep_states: int = 4) -> None:
+                 keep_states: int = 4, exchange: str = "auto") -> None:
         from fmpy import extract, read_model_description
+
+        if exchange not in EXCHANGES:
+            raise ValueError(f"FmuComponent exchange = {exchange!r}: allowed {', '.join(map(repr, EXCHANGES))}")
 
         self.path = Path(path)
         self._unzip = Path(extract(str(self.path)))
@@ -165,6 +203,8 @@ class FmuComponent:
         self._log: collections.deque[str] = collections.deque(maxlen=40)
         self._states: collections.OrderedDict[str, tuple[Any, Any]] = collections.OrderedDict()
         self._keep = max(1, int(keep_states))
+        self._direct: Any = None
+        self._pending: set[str] = set()
         try:
             md = read_model_description(str(self._unzip), validate=False)
             info = load_build_info(self._unzip / "resources")
@@ -176,6 +216,10 @@ class FmuComponent:
             self._vr = {v.name: v.valueReference for v in md.modelVariables}
             self._transfers = self._make_transfers()
             self._instantiate(md, instance_name or self.name, logging_on)
+            self._direct = self._find_direct(exchange)
+            self._deferrable = _DEFERRABLE & set(self._vars) if self.name == "flow" else frozenset()
+            self._defer_params = bool(self._deferrable) and pressure_iterate_redundant(self.params, 1.0)
+            self._scale = self._read_scale()
         except BaseException:
             self.close()
             raise
@@ -240,6 +284,22 @@ class FmuComponent:
             self._raw_get, self._raw_set = fmu.fmi3GetFloat64, fmu.fmi3SetFloat64
         self._instantiated = True
         self._check_identity()
+
+    def _find_direct(self, exchange: str) -> Any:
+        if exchange == "fmi":
+            return None
+        from fmu.facade import direct_peer
+
+        peer = direct_peer(self._unzip / "resources", self.name, self.mesh_sha256)
+        if peer is None and exchange == "direct":
+            raise FmuError(f"{self.path.name}: exchange='direct' needs the FMU's tdfrac facade in this "
+                           "interpreter (a pythonfmu FMU loaded by this process); use exchange='auto' or 'fmi'")
+        return peer
+
+    @property
+    def exchange(self) -> str:
+        """``"direct"`` when values go straight to the FMU's facade, ``"fmi"`` for plain FMI calls."""
+        return "fmi" if self._direct is None else "direct"
 
     def _log3(self, env: Any, status: int, category: bytes, message: bytes) -> None:
         self._log.append(f"[{status}] {_s(category)}: {_s(message)}")
@@ -310,17 +370,49 @@ class FmuComponent:
         tr = self._transfers[name]
         arr = _validated(self.name, var, tr.shape, values)
         tr.load(arr)
-        self._call(self._raw_set, self._fmu.component, tr.vr_ptr, tr.vrs.size, tr.buf_ptr,
-                   *(() if self.fmi_version == 2 else (tr.buf.size,)))
+        if name in self._deferrable and self._inputs_redundant():
+            self._pending.add(name)  # kept here; sent when it matters or before a state is taken
+            return
+        self._pending.discard(name)
+        self._push(name, arr)
+        if name == "stabilisation_scale":
+            self._scale = float(arr)
+            if not self._inputs_redundant():
+                self._flush_pending()
 
     def get(self, name: str) -> NDArray[np.float64]:
-        """One bulk FMI get into the persistent buffer; returns a copy."""
+        """One bulk transfer (FMI get into the persistent buffer, or the fast path); a copy."""
         tr = self._transfers.get(name)
         if tr is None:
             raise InputError(f"{self.name}: unknown variable '{name}'; known {sorted(self._vars)}")
+        if name in self._pending:
+            return tr.value()
+        if self._direct is not None:
+            return self._call(self._direct.get_variable, name)
         self._call(self._raw_get, self._fmu.component, tr.vr_ptr, tr.vrs.size, tr.buf_ptr,
                    *(() if self.fmi_version == 2 else (tr.buf.size,)))
         return tr.value()
+
+    def _push(self, name: str, arr: NDArray[np.float64]) -> None:
+        """Hand a validated, component-shaped value to the FMU (its buffer already holds it)."""
+        if self._direct is not None:
+            self._call(self._direct.set_variable, name, arr)
+            return
+        tr = self._transfers[name]
+        self._call(self._raw_set, self._fmu.component, tr.vr_ptr, tr.vrs.size, tr.buf_ptr,
+                   *(() if self.fmi_version == 2 else (tr.buf.size,)))
+
+    def _inputs_redundant(self) -> bool:
+        """Whether the deferrable inputs have no effect now (the flow's L = α²/K_b, scale 1)."""
+        return self._defer_params and self._scale == 1.0
+
+    def _flush_pending(self) -> None:
+        for name in sorted(self._pending):
+            self._pending.discard(name)
+            self._push(name, self._transfers[name].value())
+
+    def _read_scale(self) -> float:
+        return float(self.get("stabilisation_scale")) if "stabilisation_scale" in self._vars else 0.0
 
     # -- stepping --------------------------------------------------------------------------------
     def setup(self, start_time: float = 0.0) -> None:
@@ -343,6 +435,8 @@ class FmuComponent:
             raise InputError(f"{self.name}: dt must be finite and > 0, got {dt!r}")
         if abs(t - self._time) > 1e-9 * max(1.0, abs(self._time), abs(dt)):
             raise InputError(f"{self.name}: do_step(t={t!r}) but component is at t={self._time!r}")
+        if self._pending and not self._inputs_redundant():
+            self._flush_pending()
         if self.fmi_version == 2:
             self._call(self._fmu.doStep, t, dt, noSetFMUStatePriorToCurrentPoint=False)
         else:
@@ -361,6 +455,7 @@ class FmuComponent:
         elsewhere — or before the handle is freed, so a coupler that only rolls back within a
         step never pays for serialisation.
         """
+        self._flush_pending()  # the state must hold every input as set, like in-process
         handle = self._call(self._fmu.getFMUState)
         token = uuid.uuid4().hex
         lazy = SerializedFmuState(self, token)
@@ -390,7 +485,10 @@ class FmuComponent:
             handle = entry[0]
             self._states.move_to_end(token)
         self._call(self._fmu.setFMUState, handle)
+        self._pending.clear()  # the FMU now holds the state's inputs
         self._time = float(state.time)
+        if self._deferrable:
+            self._scale = self._read_scale()
 
     def _serialize(self, token: str) -> bytes:
         entry = self._states.get(token)
@@ -519,6 +617,7 @@ def open_fmu_pair(directory: str | Path, **kwargs: Any) -> tuple[FmuComponent, F
 
     The folder is the ``--out`` of ``tdfrac export-fmu --all`` (FMUs located through
     ``SystemStructure.ssd``) or any folder holding ``mechanics.fmu`` and ``flow.fmu``.
+    ``kwargs`` go to both :class:`FmuComponent` (e.g. ``exchange="fmi"``).
     """
     files = _fmu_files(Path(directory))
     missing = [str(p) for p in files.values() if not p.exists()]

@@ -11,6 +11,10 @@ delegate to. It
 * applies inputs lazily: a set that covers a whole variable is handed to the component at
   once (so a bad value fails the ``set`` call), a partial set is staged and handed over
   before the next read, step or state capture;
+* offers a same-interpreter fast path to a tdfrac master (:func:`direct_peer`): whole
+  variables in and out as numpy arrays, skipping the per-value Python lists of the
+  pythonfmu/pythonfmu3 native layer. The values land in the same buffers and component as
+  through ``fmi2SetReal``, so plain FMI calls, FMU state and rollback see them unchanged;
 * routes FMU state through the component's deep-copied
   :meth:`~components.interface.Component.get_state`/``set_state``, and serialises it with
   pickle (the default pythonfmu state stores only registered scalars, by reference, and so
@@ -22,6 +26,7 @@ Nothing here imports pythonfmu; :mod:`fmu._fmi2` and :mod:`fmu._fmi3` do.
 from __future__ import annotations
 
 import pickle
+import weakref
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -33,7 +38,7 @@ from .bundle import DATA_DIR, SPEC_FILE, BundleMismatch, check_runtime, load_bui
 from .naming import FmiField, fmi_fields, variable_to_dict
 from .spec import ComponentSpec
 
-__all__ = ["STATE_FORMAT", "FacadeError", "FieldFacade", "state_from_bytes", "state_to_bytes"]
+__all__ = ["STATE_FORMAT", "FacadeError", "FieldFacade", "direct_peer", "state_from_bytes", "state_to_bytes"]
 
 STATE_FORMAT = "tdfrac-fmu-state/1"
 
@@ -42,6 +47,29 @@ FmuState = dict[str, Any]
 
 class FacadeError(RuntimeError):
     """An FMI call the facade cannot honour (unknown reference, write to an output, wrong state)."""
+
+
+#: live facades by their FMU's resources folder (resolved path), for :func:`direct_peer`
+_LIVE: dict[str, list[weakref.ref[FieldFacade]]] = {}
+
+
+def _resources_key(resources: str | Path) -> str:
+    return str(Path(resources).resolve())
+
+
+def direct_peer(resources: str | Path, kind: str, mesh_sha256: str) -> FieldFacade | None:
+    """The facade instantiated from ``resources`` in this interpreter, if there is exactly one.
+
+    A tdfrac master (:class:`coupler.fmu_adapter.FmuComponent`) extracts every FMU into its
+    own folder, so after ``fmi2Instantiate`` exactly one live facade is registered under it —
+    when the FMU runs in the master's interpreter (pythonfmu shares the host's). Anything else
+    (another process, a proxy, two instances from one folder, another component or mesh)
+    gives None, and the master keeps to plain FMI calls.
+    """
+    live = [f for f in (r() for r in _LIVE.get(_resources_key(resources), [])) if f is not None]
+    if len(live) != 1 or live[0].kind != kind or live[0].mesh_sha256 != mesh_sha256:
+        return None
+    return live[0]
 
 
 class FieldFacade:
@@ -101,6 +129,8 @@ class FieldFacade:
         self._vr_flat = np.zeros(0, dtype=np.int64)
         self._vr_field = np.zeros(0, dtype=np.int64)
         self._array_vr: dict[int, FmiField] = {}
+        key = _resources_key(resources)
+        _LIVE[key] = [r for r in _LIVE.get(key, []) if r() is not None] + [weakref.ref(self)]
 
     # -- value references -------------------------------------------------------------
     def bind_scalars(self, first_vr: int) -> list[tuple[FmiField, int]]:
@@ -256,6 +286,25 @@ class FieldFacade:
             raise FacadeError(f"{self.kind}: field '{f.name}' has {f.size} values, got {vals.size}")
         full = f.ncomp == 1
         self._write(f.variable, slice(f.component, None, f.ncomp), vals, full)
+
+    # -- same-interpreter fast path (direct_peer) --------------------------------------------
+    def set_variable(self, name: str, value: NDArray[np.float64]) -> None:
+        """Write a whole variable in the component's shape (what a full ``fmi2SetReal`` does)."""
+        if name not in self._flat:
+            raise FacadeError(f"{self.kind}: no variable '{name}'")
+        self._check_writable(name)
+        vals = np.asarray(value, dtype=float).reshape(-1)
+        if vals.size != self._flat[name].size:
+            raise FacadeError(f"{self.kind}: '{name}' has {self._flat[name].size} values, got {vals.size}")
+        self._write(name, slice(None), vals, True)
+
+    def get_variable(self, name: str) -> NDArray[np.float64]:
+        """A whole variable in the component's shape, a copy (what a full ``fmi2GetReal`` reads)."""
+        if name not in self._flat:
+            raise FacadeError(f"{self.kind}: no variable '{name}'")
+        self._flush()
+        self._refresh(name)
+        return self._flat[name].reshape(self._shape[name]).copy()
 
     # -- stepping ------------------------------------------------------------------------------
     def exit_initialization(self) -> None:

@@ -43,15 +43,19 @@ def _rel(a, b) -> float:
 
 
 @VERSIONS
-def test_coupled_run_through_fmus_matches_in_process(case, exported, version):
+@pytest.mark.parametrize("exchange", ["fmi", "direct"])
+def test_coupled_run_through_fmus_matches_in_process(case, exported, version, exchange):
     """SplitCoupler over two FmuComponents = in-process run: fields ≤ 1e-10 rel., same iterations.
 
     Between steps 3 and 4 the damage input changes on both components (what the topology
-    controller does on a fixed mesh), so input updates between steps are covered too.
+    controller does on a fixed mesh), so input updates between steps are covered too. Both
+    exchange paths: plain FMI transfers (what any importer does) and the same-interpreter
+    fast path to the tdfrac facade.
     """
     ref = _in_process(case)
-    mech, flow = open_fmu_pair(exported[version].mechanics.parent)
+    mech, flow = open_fmu_pair(exported[version].mechanics.parent, exchange=exchange)
     with mech, flow:
+        assert mech.exchange == flow.exchange == exchange
         sim = fmu_simulation(mech, flow, case.coupling)
         rho = np.ones(case.spec.n_cells)
         rho[: case.spec.n_cells // 4] = 0.3
