@@ -350,7 +350,9 @@ def rows_from_csv(path: Path) -> tuple[list[dict], dict[str, str]]:
 
 
 def _verdict(r: dict) -> str:
-    met = "**met**" if r["ratio_steps"] <= 1.15 else "**not met**"
+    """Met only if wall and CPU ratios are both ≤ 1.15: on a busy machine the wall ratio alone can
+    drop below 1 (the in-process run waited longer for a core), the CPU ratio cannot."""
+    met = "**met**" if max(r["ratio_steps"], r["ratio_steps_cpu"]) <= 1.15 else "**not met**"
     return (f"* {r['scenario']}, {r['path']}: {r['ratio_steps']:.2f}× wall, {r['ratio_steps_cpu']:.2f}× CPU "
             f"— 1.15× {met}")
 
@@ -401,7 +403,9 @@ On both paths the flow's `pressure_iterate` is not sent while the flow ignores i
 L = α²/K_b, scale 1: `coupler.fmu_adapter.pressure_iterate_redundant`), only once per step before the
 FMU state is taken.
 
-Stepping time FMU / in-process, medians of {args.repeat} repeats (target ≤ 1.15 in wall time):
+Stepping time FMU / in-process, medians of {args.repeat} repeats (target ≤ 1.15 in wall time; counted as
+met only when the CPU-time ratio is ≤ 1.15 too, because on a busy machine the wall ratio is noisy and
+can even fall below 1):
 
 {summary}
 

@@ -515,6 +515,7 @@ class FmuComponent:
     def close(self) -> None:
         """Free FMU states and the instance, unload the library, delete the unzipped files."""
         fmu, self._fmu = self._fmu, None
+        self._direct = None  # the facade must not outlive its FMU instance through this adapter
         if fmu is not None and getattr(self, "_instantiated", False):
             if not self._fatal:
                 self._fmu = fmu  # snapshots still referenced get their bytes before the states go
