@@ -57,6 +57,17 @@ def _resources_key(resources: str | Path) -> str:
     return str(Path(resources).resolve())
 
 
+def _forget(key: str) -> Callable[[weakref.ref[FieldFacade]], None]:
+    """Weakref callback: drop a collected facade (and its folder's entry once empty)."""
+    def drop(ref: weakref.ref[FieldFacade]) -> None:
+        refs = [r for r in _LIVE.get(key, []) if r is not ref]
+        if refs:
+            _LIVE[key] = refs
+        else:
+            _LIVE.pop(key, None)
+    return drop
+
+
 def direct_peer(resources: str | Path, kind: str, mesh_sha256: str) -> FieldFacade | None:
     """The facade instantiated from ``resources`` in this interpreter, if there is exactly one.
 
@@ -130,7 +141,7 @@ class FieldFacade:
         self._vr_field = np.zeros(0, dtype=np.int64)
         self._array_vr: dict[int, FmiField] = {}
         key = _resources_key(resources)
-        _LIVE[key] = [r for r in _LIVE.get(key, []) if r() is not None] + [weakref.ref(self)]
+        _LIVE[key] = [r for r in _LIVE.get(key, []) if r() is not None] + [weakref.ref(self, _forget(key))]
 
     # -- value references -------------------------------------------------------------
     def bind_scalars(self, first_vr: int) -> list[tuple[FmiField, int]]:

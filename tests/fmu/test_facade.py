@@ -203,3 +203,28 @@ def test_checkpoint_pickles(case, staged):
     h = slave._get_fmu_state()
     again = pickle.loads(pickle.dumps(h["state"]))
     np.testing.assert_array_equal(again.fields["u"], h["state"].fields["u"])
+
+
+def test_direct_peer_is_the_one_live_facade_of_a_resources_folder(case, staged):
+    """The fast path's lookup: exactly one live facade of the right kind and mesh, else None."""
+    import gc
+
+    from fmu.facade import direct_peer
+
+    folder = staged["flow", 2]
+    sha = case.spec.mesh_sha256
+    slave = TdfracFlow(instance_name="f", resources=str(folder))
+    peer = direct_peer(folder, "flow", sha)
+    assert peer is slave._facade
+    assert direct_peer(folder, "mechanics", sha) is None
+    assert direct_peer(folder, "flow", "0" * 64) is None
+    p = np.linspace(0.0, 1e4, case.spec.n_nodes)
+    peer.set_variable("pressure_iterate", p)  # what fmi2SetReal of the whole block writes
+    np.testing.assert_array_equal(slave.get_real(_block(slave, "pressure_iterate").tolist()), p)
+    with pytest.raises(FacadeError, match="output"):
+        peer.set_variable("pressure", p)
+    other = TdfracFlow(instance_name="g", resources=str(folder))
+    assert direct_peer(folder, "flow", sha) is None, "two instances from one folder: ambiguous"
+    del other, slave, peer
+    gc.collect()
+    assert direct_peer(folder, "flow", sha) is None
