@@ -46,6 +46,7 @@ import contextlib
 import ctypes
 import functools
 import itertools
+import os
 import shutil
 import sys
 import uuid
@@ -670,6 +671,16 @@ def fmu_simulation(mechanics: FmuComponent, flow: FmuComponent, coupling: Any = 
                       schedule=schedule or WellSchedule(), time=start_time)
 
 
+def _exchange_from_env() -> str:
+    """``TDFRAC_FMU_EXCHANGE`` (``auto`` when unset): the exchange path of ``tdfrac run --fmu``."""
+    from .scene import Issue, SceneError
+
+    value = os.environ.get("TDFRAC_FMU_EXCHANGE", "auto")
+    if value not in EXCHANGES:
+        raise SceneError([Issue("TDFRAC_FMU_EXCHANGE", value, f"allowed {', '.join(map(repr, EXCHANGES))}")])
+    return value
+
+
 def check_fmu_scene(scene: Any) -> None:
     """Refuse, before any compute, scene settings that cannot run over FMUs (SceneError).
 
@@ -698,16 +709,18 @@ def scene_fmu_simulation(scene: Any, fmu_dir: str | Path, state: Mapping[str, An
     """The FMU counterpart of :func:`coupler.build.build_simulation` (``tdfrac run SCENE --fmu DIR``).
 
     Loads the FMU pair of ``fmu_dir`` and refuses it unless it was exported for this scene's
-    mesh, material and parameters (same ``--set`` overrides). ``state`` is a resume
+    mesh, material and parameters (same ``--set`` overrides). The exchange path is
+    ``TDFRAC_FMU_EXCHANGE`` (``auto``, ``fmi`` or ``direct``; default ``auto``). ``state`` is a resume
     checkpoint (its damage and time are used; the component states are restored by the caller).
     """
     from .build import build_components, build_schedule, damaged_inputs, initial_damage
 
     check_fmu_scene(scene)
+    exchange = _exchange_from_env()
     comps = build_components(scene)
     domain = state["domain"] if state is not None else comps.domain
     material = state["material"] if state is not None else comps.material
-    mech, flow = open_fmu_pair(fmu_dir)
+    mech, flow = open_fmu_pair(fmu_dir, exchange=exchange)
     try:
         exported = mech.spec
         wanted = ComponentSpec(domain=domain, material=material, mechanics=comps.mechanics, flow=comps.flow,

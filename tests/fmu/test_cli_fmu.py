@@ -24,6 +24,8 @@ def _probes(path: Path) -> list[list[str]]:
 @pytest.mark.parametrize("fmi", ["2", "3"])
 def test_export_all_then_run_through_fmus_reproduces_the_in_process_run(tmp_path, fmi, monkeypatch):
     monkeypatch.setenv("TDFRAC_NO_PROGRESS", "1")
+    # FMI 2 through plain FMI calls, FMI 3 on the default (same-interpreter fast path)
+    monkeypatch.setenv("TDFRAC_FMU_EXCHANGE", "fmi" if fmi == "2" else "auto")
     fmus = tmp_path / "fmus"
     assert main(["export-fmu", SCENE, "--all", "--fmi", fmi, "--out", str(fmus)]) == 0
     assert {p.name for p in fmus.iterdir()} >= {"mechanics.fmu", "flow.fmu", "SystemStructure.ssd", "system.ssp"}
@@ -45,3 +47,10 @@ def test_export_one_component_and_refuse_a_mismatched_scene(tmp_path, capsys):
                  "--out", str(tmp_path / "bad")])
     assert code == 1
     assert "other material or parameters" in capsys.readouterr().err
+
+
+def test_bad_exchange_setting_is_refused_before_compute(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("TDFRAC_FMU_EXCHANGE", "shm")
+    code = main(["run", SCENE, "--fmu", str(tmp_path), "--out", str(tmp_path / "run")])
+    assert code == 2
+    assert "TDFRAC_FMU_EXCHANGE" in capsys.readouterr().err
