@@ -432,7 +432,10 @@ set/get/state*) does not depend on the solver work, so the ratio is largest when
 cheapest (*plain*: two back-substitutions with reused factorisations) and approaches 1 as the work per
 iteration grows (*damage*: refactorisation every step). The direct path skips exactly that conversion.
 Rollback itself is cheap: a live FMU-state handle is restored at every iteration and serialised only
-when a snapshot leaves the adapter.
+when a snapshot leaves the adapter. Not done: sending only the fields that changed since the last
+exchange. Every field the split exchanges changes in every iteration, so only the few once-per-step
+transfers could be skipped, and after a rollback "unchanged" would have to be judged against the
+restored state.
 
 Machine:
 
