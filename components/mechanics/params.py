@@ -68,15 +68,19 @@ class MechanicsParams:
 
     The in-situ stress ``insitu_stress`` is (σxx, σyy, σxy, σzz) [Pa], tension positive,
     either one tuple for the whole domain or an (n_cells, 4) array. It enters the weak form
-    as seed eq. (27): ``∫ σ(u):∇ˢη = ∫ α p div η − ∫ ζ σ0:∇ˢη``, where ζ = 1, or ζ = ρ(x)
-    when ``prestress_follows_damage`` (a damaged cell then no longer carries in-situ stress,
-    physics.md §1.3b).
+    as seed eq. (27): ``∫ σ(u):∇ˢη = ∫ α p div η − ∫ ζ σ0:∇ˢη`` with the per-cell prestress
+    factor ζ = ζ_in·ρ^[follows], ζ_in the input ``prestress_factor`` (default 1):
+
+    * ``prestress_follows_damage = False``: ζ = ζ_in (1 unless set: every cell carries σ0);
+    * ``True``: ζ = ζ_in·ρ(x) (a damaged cell sheds its in-situ stress, physics.md §1.3b);
+    * ``"open"``: ζ = ζ_in, written per cell by the topology contact rule
+      (:mod:`topology.contact`: a damaged cell sheds σ0 only while it is open).
     """
 
     element: Literal["P1", "P2"] = "P1"
     boundary_conditions: tuple[BoundaryCondition, ...] = ()
     insitu_stress: tuple[float, float, float, float] | np.ndarray = (0.0, 0.0, 0.0, 0.0)
-    prestress_follows_damage: bool = False
+    prestress_follows_damage: bool | Literal["open"] = False
     #: solve equilibrium with the initial inputs during setup (undrained start)
     equilibrate_at_start: bool = False
     extra: dict = field(default_factory=dict)
@@ -84,6 +88,9 @@ class MechanicsParams:
     def __post_init__(self) -> None:
         if self.element not in ("P1", "P2"):
             raise ValueError(f"mechanics.element = {self.element!r}: allowed 'P1', 'P2'")
+        if self.prestress_follows_damage not in (True, False, "open"):
+            raise ValueError(f"mechanics.prestress_follows_damage = {self.prestress_follows_damage!r}: "
+                             "allowed true, false, 'open'")
         s = np.asarray(self.insitu_stress, dtype=float)
         if s.shape[-1] != 4 or not np.all(np.isfinite(s)):
             raise ValueError(

@@ -61,6 +61,16 @@ class MechanicsSystem:
     u_D: NDArray[np.float64]
 
 
+def _check_unit_interval(component: str, name: str, values: object) -> None:
+    """Raise :class:`InputError` naming the first finite value outside [0, 1]."""
+    arr = np.asarray(values, dtype=float).reshape(-1)
+    bad = np.flatnonzero(np.isfinite(arr) & ((arr < 0.0) | (arr > 1.0)))
+    if bad.size:
+        i = int(bad[0])
+        raise InputError(f"{component}.{name}: value {float(arr[i])!r} at index {i} is outside "
+                         "the allowed range [0, 1]")
+
+
 def _axis_normal(domain: Domain, name: str) -> tuple[int, float]:
     """Axis (0 for x, 1 for y) and outward sign of an axis-aligned named boundary."""
     m = domain.mesh
@@ -100,7 +110,7 @@ class MechanicsSolver(ComponentBase):
 
     name = "mechanics"
     _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
-    _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate"})
+    _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate", "prestress_factor"})
 
     def __init__(self, domain: Domain, material: PoroMaterial, params: MechanicsParams) -> None:
         if material.n_cells != domain.n_cells:
@@ -144,6 +154,7 @@ class MechanicsSolver(ComponentBase):
             biot_alpha=material.alpha.copy(),
             undrained_stabilisation=np.zeros(self.n_cells),
             volumetric_strain_iterate=np.zeros(self.n_cells),
+            prestress_factor=np.ones(self.n_cells),
         )
 
     # -- declarations ---------------------------------------------------------------
@@ -172,7 +183,18 @@ class MechanicsSolver(ComponentBase):
         v += [Variable(name=f"plate_displacement_{pl.boundary}", causality=O, location=G, unit="m",
                        description=f"normal displacement of the rigid plate on '{pl.boundary}'")
               for pl in self._plates]
+        # declared last so that the FMI names and value references of the others stay as they were
+        v.append(Variable(name="prestress_factor", causality=I, location=C, unit="1",
+                          description="ζ_in in [0, 1]: scales the in-situ prestress of a cell "
+                                      "(times ρ when prestress_follows_damage is true)", lower=0.0))
         return v
+
+    # -- data exchange -------------------------------------------------------------------
+    def set(self, name: str, values: object) -> None:
+        """Set an input (see :meth:`ComponentBase.set`); ``prestress_factor`` must lie in [0, 1]."""
+        if name == "prestress_factor":
+            _check_unit_interval(self.name, name, values)
+        super().set(name, values)
 
     # -- constraints and loads -----------------------------------------------------
     def _dofs(self, boundary: str, comp: int) -> NDArray[np.int64]:
@@ -237,10 +259,11 @@ class MechanicsSolver(ComponentBase):
         return self._op_B.matrix(self._inputs["biot_alpha"])
 
     def _prestress(self) -> NDArray[np.float64]:
-        s = self._s0
-        if self.params.prestress_follows_damage:
-            s = s * self._inputs["stiffness_factor"][:, None]
-        return s
+        """ζσ0 per cell, ζ = ζ_in·ρ^[follows] (see :class:`MechanicsParams`)."""
+        zeta = self._inputs["prestress_factor"]
+        if self.params.prestress_follows_damage is True:
+            zeta = zeta * self._inputs["stiffness_factor"]
+        return self._s0 * zeta[:, None]
 
     def _external_load(self) -> NDArray[np.float64]:
         """f = ∫ t·η − ∫ ζσ0:∇ˢη (+ undrained-split memory term)."""
@@ -286,7 +309,8 @@ class MechanicsSolver(ComponentBase):
     def _rhs_parts(self) -> None:
         """Reduced load vector and Biot operator, rebuilt only when their inputs change."""
         key = (self.n_factorizations, *self._versions(
-            "biot_alpha", "stiffness_factor", "undrained_stabilisation", "volumetric_strain_iterate"))
+            "biot_alpha", "stiffness_factor", "undrained_stabilisation", "volumetric_strain_iterate",
+            "prestress_factor"))
         if key != getattr(self, "_rhs_key", None):
             self._TtB = (self._Tt @ self._coupling()).tocsr()
             self._rhs0 = self._Tt @ (self._external_load() - self._K @ self._u_D) + self._plate_rhs()

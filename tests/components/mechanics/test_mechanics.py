@@ -113,3 +113,104 @@ def test_damage_update_refactorises_only_when_values_change():
     m.set("stiffness_factor", np.full(m.n_cells, 0.5))
     m.do_step(2.0, 1.0)
     assert m.n_factorizations == 2
+
+
+# -- prestress factor ζ_in (per-cell input) ----------------------------------------------------
+S0 = (-3e6, -3e6, 0.0, -3e6)
+BOX = [Roller(boundary="bottom"), Roller(boundary="left"), Roller(boundary="right"), Roller(boundary="top")]
+
+
+def test_prestress_factor_one_everywhere_keeps_the_balanced_patch_at_rest():
+    bcs = [Fixed(boundary="bottom", components=("y",)), Roller(boundary="left"),
+           Traction(boundary="top", traction=(0.0, S0[1])), Traction(boundary="right", traction=(S0[0], 0.0))]
+    m, _ = _solver(bcs, insitu=S0, follows="open")
+    m.set("prestress_factor", 1.0)
+    m.do_step(0.0, 1.0)
+    # σ0 balanced by the tractions: nothing moves (round-off of a 3 MPa load on a 1 GPa block)
+    assert np.abs(m.get("displacement")).max() < 1e-15
+
+
+@pytest.mark.parametrize("follows", [False, "open"])
+def test_prestress_factor_zero_in_the_upper_half_gives_the_1d_solution(follows):
+    # Box on rollers, σ0 isotropic, ζ = 0 for y > 1: the fields depend on y only, σ_yy is
+    # uniform and ∫ε_yy dy = 0, so σ_yy = mean(ζ)σ0_yy = σ0/2 and ε_yy = (σ0/2 − ζσ0)/(λ+2μ):
+    # +|σ0|/(2M) below (it expands), −|σ0|/(2M) above. u_y is piecewise linear with its kink on
+    # the mesh line y = 1, so P1 is exact to round-off.
+    m, mat = _solver(BOX, insitu=S0, follows=follows)
+    upper = m.domain.centroids[:, 1] > 1.0
+    m.set("prestress_factor", np.where(upper, 0.0, 1.0))
+    m.do_step(0.0, 1.0)
+    M = mat.lam[0] + 2 * mat.mu[0]
+    eps = m.get("strain")
+    expect = np.where(upper, S0[1] / (2 * M), -S0[1] / (2 * M))
+    np.testing.assert_allclose(eps[:, 1], expect, rtol=1e-9)
+    np.testing.assert_allclose(eps[:, 0], 0.0, atol=1e-9 * abs(expect).max())
+    # σ̄_t = ζσ̄0 + K_b ε_v (no pressure): the released half carries only its elastic stress
+    Kb = mat.lam[0] + 2 * mat.mu[0] / 3
+    np.testing.assert_allclose(m.get("mean_total_stress"),
+                               np.where(upper, 0.0, S0[0]) + Kb * expect, rtol=1e-9)
+
+
+def test_prestress_factor_multiplies_rho_when_prestress_follows_damage():
+    weak_rho = 0.25
+    results = {}
+    for follows, zeta in ((True, 1.0), (False, weak_rho)):
+        m, _ = _solver(BOX, insitu=S0, follows=follows)
+        upper = m.domain.centroids[:, 1] > 1.0
+        m.set("stiffness_factor", np.where(upper, weak_rho, 1.0))
+        m.set("prestress_factor", np.where(upper, zeta, 1.0))
+        m.do_step(0.0, 1.0)
+        results[follows] = m.get("displacement")
+    # ζ = ζ_in·ρ with follows (today's default ζ_in = 1) equals ζ_in = ρ without it
+    np.testing.assert_allclose(results[True], results[False], rtol=1e-12, atol=1e-20)
+
+
+@pytest.mark.parametrize("bad", [1.5, -0.1])
+def test_prestress_factor_outside_unit_interval_is_rejected(bad):
+    from components.interface import InputError
+
+    m, _ = _solver(BOX, insitu=S0)
+    values = np.ones(m.n_cells)
+    values[3] = bad
+    with pytest.raises(InputError, match=rf"prestress_factor: value {bad!r} at index 3 .*\[0, 1\]"):
+        m.set("prestress_factor", values)
+    assert np.all(m.get("prestress_factor") == 1.0)  # nothing was stored
+
+
+def test_prestress_factor_change_reuses_the_factorisation_and_updates_the_load():
+    m, _ = _solver(BOX, insitu=S0, follows="open")
+    m.do_step(0.0, 1.0)
+    assert np.abs(m.get("displacement")).max() < 1e-15
+    upper = m.domain.centroids[:, 1] > 1.0
+    m.set("prestress_factor", np.where(upper, 0.0, 1.0))
+    m.do_step(1.0, 1.0)
+    # the cached right-hand side is keyed on the input's version: the new load is seen ...
+    assert np.abs(m.get("displacement")).max() > 1e-4
+    # ... and ζ enters no matrix, so the factorisation is kept
+    assert m.n_factorizations == 1
+
+
+def test_prestress_factor_rolls_back_with_the_state_and_is_not_aliased():
+    m, _ = _solver(BOX, insitu=S0, follows="open")
+    upper = m.domain.centroids[:, 1] > 1.0
+    zeta = np.where(upper, 0.5, 1.0)
+    m.set("prestress_factor", zeta)
+    m.do_step(0.0, 1.0)
+    u_ref = m.get("displacement")
+    st = m.get_state()
+    zeta[:] = 0.0  # the caller's array was copied on set
+    got = m.get("prestress_factor")
+    got[:] = 0.0  # and get returns a copy
+    assert np.all(st.fields["in:prestress_factor"][upper] == 0.5)
+    m.set("prestress_factor", 0.0)
+    m.do_step(1.0, 1.0)
+    assert not np.allclose(m.get("displacement"), u_ref)
+    m.set_state(st)
+    np.testing.assert_array_equal(m.get("prestress_factor"), np.where(upper, 0.5, 1.0))
+    m.do_step(1.0, 1.0)  # the restored input must also reach the cached load
+    np.testing.assert_allclose(m.get("displacement"), u_ref, rtol=1e-12)
+
+
+def test_prestress_follows_damage_accepts_only_true_false_open():
+    with pytest.raises(ValueError, match="prestress_follows_damage = 'closed'"):
+        MechanicsParams(prestress_follows_damage="closed")
