@@ -774,6 +774,19 @@ class Load:
                        "give exactly one of 'traction' and 'force'")
 
 
+@dataclass(frozen=True)
+class BooleanOr(Spec):
+    """true, false, or one of a few strings."""
+
+    options: tuple[str, ...]
+
+    def parse(self, value: Any, path: str, issues: _Issues) -> bool | str | None:
+        if isinstance(value, bool) or value in self.options:
+            return value
+        issues.add(path, value, f"allowed: true, false, {', '.join(map(repr, self.options))}")
+        return None
+
+
 @dataclass(frozen=True, kw_only=True)
 class InsituStress:
     """In-situ stress σ0 [Pa], tension positive (a compressive 3.5 MPa is −3.5e6)."""
@@ -782,7 +795,9 @@ class InsituStress:
     syy: float = param(Quantity("Pa"), 0.0)
     sxy: float = param(Quantity("Pa"), 0.0)
     szz: float = param(Quantity("Pa"), 0.0)
-    follows_damage: bool = param(Boolean(), False, "damaged cells carry ρσ0 instead of σ0")
+    follows_damage: bool | str = param(BooleanOr(("open",)), False,
+                                       "damaged cells carry ρσ0 (true), σ0 (false), or ρσ0 only while "
+                                       "open ('open', topology/contact.py)")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from .contact import ContactRule
 from .controller import (
     CALIBRATION_C,
     ControllerState,
@@ -147,8 +148,11 @@ def build_controller(scene: Any, sim: Any, *, log: Any = None) -> TopologyContro
 
     The initial damage is the scene's fault (cells within ``fault.width``/2 of the fault
     segment, or the region named ``fault`` if the domain has one). The in-situ stress is
-    the mechanics' ``insitu_stress`` parameter. The returned controller has already applied
-    the fault: **continue with** ``controller.simulation`` (a rebuilt Simulation).
+    the mechanics' ``insitu_stress`` parameter. When the mechanics'
+    ``prestress_follows_damage`` is ``"open"`` (scene ``insitu_stress.follows_damage = "open"``)
+    the controller gets a :class:`topology.contact.ContactRule`: damaged cells shed σ0 only
+    while open. The returned controller has already applied the fault: **continue with**
+    ``controller.simulation`` (a rebuilt Simulation).
     """
     params = getattr(sim.mechanics, "params", None)
     s0 = None if params is None else np.asarray(params.insitu_stress, dtype=float)
@@ -161,16 +165,20 @@ def build_controller(scene: Any, sim: Any, *, log: Any = None) -> TopologyContro
     settings = settings_from_scene(scene, insitu_nonzero=nonzero, insitu_compressive=compressive)
     if settings is None:
         return None
-    if params is not None and settings.prestress_follows_damage != bool(params.prestress_follows_damage):
-        # the controller's D_T and the mechanics must agree on ζ
-        settings = _replace(settings, prestress_follows_damage=bool(params.prestress_follows_damage))
+    mode = params.prestress_follows_damage if params is not None else None
+    if params is not None and settings.prestress_follows_damage != (mode is True):
+        # the controller's D_T and the mechanics must agree on ζ ("open": the inclusion is
+        # nucleated closed and keeps σ0 in D_T, see topology.contact)
+        settings = _replace(settings, prestress_follows_damage=mode is True)
+    contact = ContactRule() if mode == "open" else None
     dmg = None
     if "fault" in getattr(sim.domain, "regions", {}):
         dmg = np.zeros(sim.domain.n_cells, dtype=bool)
         dmg[sim.domain.regions["fault"]] = True
     else:
         dmg = _fault_cells(scene, sim)
-    return TopologyController(sim, settings, initial_damage=dmg, insitu_stress=s0 if nonzero else None, log=log)
+    return TopologyController(sim, settings, initial_damage=dmg, insitu_stress=s0 if nonzero else None, log=log,
+                              contact=contact)
 
 
 def _replace(s: TopologySettings, **kw: Any) -> TopologySettings:

@@ -552,8 +552,10 @@ class TopologyController:
     def __init__(self, sim: Any, settings: TopologySettings, *,
                  initial_damage: NDArray[np.bool_] | None = None,
                  insitu_stress: ArrayLike | None = None,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None, contact: Any = None) -> None:
         self.settings = settings
+        #: :class:`topology.contact.ContactRule` writing ζ per cell, or None (ζ left to the mechanics)
+        self.contact = contact
         self.simulation = sim
         self.log = log
         n = sim.domain.n_cells
@@ -605,17 +607,22 @@ class TopologyController:
         return self.settings.kappa
 
     def cell_inputs(self, damage: NDArray[np.bool_] | None = None, sim: Any | None = None) -> dict[str, Array]:
-        """ρ, α and k per cell for a damage mask (default: the current one)."""
+        """ρ, α and k per cell for a damage mask (default: the current one); with a contact rule
+        ρ and the prestress factor ζ follow its open set (:mod:`topology.contact`)."""
         s = self.settings
         sim = sim or self.simulation
         d = self._damage if damage is None else damage
         mat = sim.material
         k_f = s.permeability_f if s.permeability_f is not None else s.permeability_contrast * mat.permeability
-        return {
+        out = {
             "stiffness_factor": np.where(d, s.rho0, 1.0),
             "biot_alpha": np.where(d, s.alpha_f, mat.alpha),
             "permeability": np.where(d, k_f, mat.permeability),
         }
+        if self.contact is not None:
+            out.update(self.contact.inputs(self.contact.open_set(d, sim), rho0=s.rho0, alpha_f=s.alpha_f,
+                                           alpha_m=mat.alpha))
+        return out
 
     # -- topological derivative -------------------------------------------------------------
     def _cell_pressure(self, p_nodal: Array) -> Array:
@@ -632,10 +639,13 @@ class TopologyController:
         """D_T F = D_T J + κ_δ per cell at the current state; +inf inside ω."""
         mech = self.simulation.mechanics
         e = mech.get("strain")
-        d = self._td(e, self._cell_pressure(mech.get("pressure"))) + self.kappa
+        p = self._cell_pressure(mech.get("pressure"))
+        d = self._td(e, p) + self.kappa
         d[self._damage] = np.inf
         if self.settings.unilateral:
             d[e[:, 0] + e[:, 1] <= 0.0] = np.inf
+        if self.contact is not None:
+            d[self.contact.stays_closed(self, e, p)] = np.inf  # a closed crack releases nothing
         return d
 
     # -- the step hook ------------------------------------------------------------------------
@@ -651,6 +661,8 @@ class TopologyController:
                              "(after a refinement, continue with controller.simulation)")
         self._mesh_changed = False
         self._frozen_pressure = self.simulation.mechanics.get("pressure")
+        if self.contact is not None:
+            self.contact.update(self)  # open set at the end-of-step pressure before D_T
         s = self.settings
         td = self.topological_derivative()
         if s.refinement.enabled and _area_of(td < 0, self.simulation.domain.areas) >= s.nucleation_area:
@@ -771,10 +783,11 @@ class TopologyController:
         mech = self.simulation.mechanics
         st = self._mech_state
         t1 = float(self.simulation.time)
+        inputs = self.cell_inputs()  # before the restore: a contact rule reads the current open set
         mech.set_state(st)
-        inputs = self.cell_inputs()
-        mech.set("stiffness_factor", inputs["stiffness_factor"])
-        mech.set("biot_alpha", inputs["biot_alpha"])
+        for k, v in inputs.items():
+            if k in mech.variables:
+                mech.set(k, v)
         mech.set("pressure", self._frozen_pressure)
         t0 = float(st.time) if hasattr(st, "time") else self._prev["time"]
         # the undrained split's α²M term is an iteration device, not part of the drained solve
@@ -803,6 +816,8 @@ class TopologyController:
         inputs = self.cell_inputs()
         sim.set_cell_inputs(**{k: v for k, v in inputs.items() if self._accepts(k)})
         self._resolve_mechanics()
+        if self.contact is not None:
+            self.contact.update(self)
         cells = np.flatnonzero(omega)
         ev = NucleationEvent(time=float(sim.time), pressure=self._well_pressure(sim.time), cells=cells,
                              centroids=sim.domain.centroids[cells], area=float(sim.domain.areas[cells].sum()),
@@ -870,6 +885,8 @@ class TopologyController:
         self._mech_state = _state_at(self.simulation.mechanics.get_state(), self._prev["time"])
         self._mesh_changed = True
         self.refinements += 1
+        if self.contact is not None:
+            self.contact.update(self)
         self._log(f"topology: refined to {self.simulation.domain.n_cells} cells")
 
     @property

@@ -1,0 +1,171 @@
+"""Contact-like damaged cells (topology/contact.py): a closed fault carries σ0, an open one sheds it.
+
+Physics asserted on a pressurised straight fault (half-length a = 0.4 m, δ = 5 cm, h_tip = δ/4,
+clamped 8 m block, E = 10 GPa, ν = 1/3, G_c = 100 J/m², quasi-static: the initial fault's
+cells hold p̄, the matrix none) under an isotropic in-situ compression σ0:
+
+* while p̄ < |σ0| the fault stays closed and nothing nucleates (LEFM: K_I = (p − |σ0|)√(πa) < 0);
+* once p̄ > |σ0| it opens, and p_c − |σ0| equals the unstressed p_c of the same mesh;
+* the same fault that keeps σ0 without the contact rule (ζ = 1, soft band) opens at the
+  unstressed p_c < |σ0|, which is what the rule corrects (seed §6.2).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from components.materials import PoroMaterial
+from components.mechanics import Fixed, MechanicsParams
+from coupler.schedule import WellSchedule
+from topology import QuasiStaticSimulation, TopologyController, TopologySettings, fault_mask
+from topology.contact import ContactRule, effective_stress, max_principal, normal_component
+from topology.griffith import crack_domain
+
+A, DELTA, E, NU, GC = 0.4, 0.05, 10e9, 1.0 / 3.0, 100.0
+ALPHA_M, ALPHA_F = 0.9, 1.0
+SIGMA0 = 2e6  # |σ0| [Pa], about twice the unstressed p_c (≈ 1.0 MPa here)
+
+
+@dataclass
+class FaultPressure(QuasiStaticSimulation):
+    """Quasi-static driver that pressurises the initial fault's cells (only).
+
+    The stock driver pressurises cells with ρ < 1, but a closed contact cell has ρ = 1.
+    New damage stays dry: only the first nucleation is asserted here.
+    """
+
+    fault_cells: np.ndarray | None = None
+
+    def pressure_shape(self) -> np.ndarray:
+        w = np.zeros(self.domain.n_nodes)
+        if self.fault_cells is not None:
+            w[np.unique(self.domain.mesh.t[:, self.fault_cells])] = 1.0
+        return w
+
+
+@pytest.fixture(scope="module")
+def domain():
+    return crack_domain(A, DELTA, h_tip=DELTA / 4, domain_factor=20.0)
+
+
+def _controller(domain, sigma0: float, mode: bool | str) -> TopologyController:
+    mat = PoroMaterial.uniform(domain.n_cells, E=E, nu=NU, alpha=ALPHA_M, biot_modulus=math.inf,
+                               permeability=1e-18, viscosity=1e-3)
+    s0 = (-sigma0, -sigma0, 0.0, -sigma0)
+    mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")),
+                           insitu_stress=s0, prestress_follows_damage=mode)
+    fault = fault_mask(domain.centroids, center=(0.0, 0.0), length=2 * A, width=DELTA)
+    contact = ContactRule() if mode == "open" else None
+    # the fault's inputs before the start (closed with the rule: the rock's own), so that the
+    # controller need not rebuild the driver
+    inputs = ({} if contact else {"stiffness_factor": np.where(fault, 1e-5, 1.0),
+                                  "biot_alpha": np.where(fault, ALPHA_F, ALPHA_M)})
+    sim = FaultPressure.build(domain, mat, mech, WellSchedule(rate=1.0), cell_inputs=inputs)
+    sim.fault_cells = fault
+    settings = TopologySettings(fracture_energy=GC, delta=DELTA, rho0=1e-5, alpha_f=ALPHA_F, max_inner_iterations=1)
+    ctl = TopologyController(sim, settings, initial_damage=fault, insitu_stress=s0 if sigma0 else None,
+                             contact=contact)
+    assert ctl.simulation is sim  # not rebuilt (a rebuilt driver would be a plain QuasiStaticSimulation)
+    return ctl
+
+
+def _ramp(ctl: TopologyController, pressures) -> list[tuple[float, int, int]]:
+    """Step p̄ (= t, rate 1 Pa/s) through ``pressures`` until the first nucleation."""
+    history = []
+    sim = ctl.simulation
+    for p in pressures:
+        sim.step(p - sim.time)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="topology: .* nucleations in one step")
+            ctl.after_step(sim)
+        sim = ctl.simulation
+        n_open = int(np.count_nonzero(ContactRule.open_set(ctl.initial_damage, sim)))
+        history.append((float(p), n_open, len(ctl.events)))
+        if ctl.critical_pressure is not None:
+            break
+    return history
+
+
+@pytest.fixture(scope="module")
+def unstressed(domain):
+    ctl = _controller(domain, 0.0, False)
+    _ramp(ctl, np.arange(1, 9) * 0.25e6)
+    return ctl.critical_pressure
+
+
+@pytest.fixture(scope="module")
+def contact_run(domain):
+    ctl = _controller(domain, SIGMA0, "open")
+    # one step boundary at p̄ = |σ0|: below it the state is closed, above it affine in p̄,
+    # so the critical pressure located inside a step is exact
+    grid = np.concatenate([np.arange(1, 5) * 0.5e6, SIGMA0 + np.arange(1, 9) * 0.25e6])
+    return ctl, _ramp(ctl, grid)
+
+
+def test_closed_fault_neither_opens_nor_nucleates_below_the_compression(contact_run, domain):
+    ctl, history = contact_run
+    n_fault = int(ctl.initial_damage.sum())
+    below = [h for h in history if h[0] <= SIGMA0]
+    assert len(below) == 4
+    assert all(n_open == 0 and events == 0 for _, n_open, events in below), below
+    # just above |σ0| (by an eighth of the unstressed p_c) the whole fault has opened
+    p_first, n_open, _ = next(h for h in history if h[0] > SIGMA0)
+    assert p_first == pytest.approx(SIGMA0 + 0.25e6)
+    assert n_open >= 0.99 * n_fault
+
+
+def test_open_fault_critical_pressure_is_shifted_by_the_compression(contact_run, unstressed):
+    ctl, _ = contact_run
+    assert unstressed is not None
+    assert ctl.critical_pressure is not None
+    # LEFM: the open fault is loaded by p − |σ0|, so p_c − |σ0| = p_c(σ0 = 0). The remaining
+    # difference (−3 % measured) is the pressure of the band's boundary nodes, which P1 spreads
+    # into the adjacent intact cells; those push with α_m·p, not α_m·(p − |σ0|), so the shift
+    # grows with |σ0|/p_c. 6 % is twice the measured value.
+    assert (ctl.critical_pressure - SIGMA0) / unstressed == pytest.approx(1.0, abs=0.06)
+
+
+def test_without_the_rule_the_fault_opens_at_the_unstressed_pressure(domain, unstressed):
+    ctl = _controller(domain, SIGMA0, False)  # soft band keeps σ0 (ζ = 1): today's §6.2 scenes
+    _ramp(ctl, np.arange(1, 9) * 0.25e6)
+    # the same p_c as without any in-situ stress (linear superposition: σ0 is balanced), so
+    # below |σ0|: the case the contact rule exists for
+    assert ctl.critical_pressure == pytest.approx(unstressed, rel=1e-6)
+    assert ctl.critical_pressure < 0.6 * SIGMA0
+
+
+def test_update_is_idempotent_and_the_open_set_rolls_back(domain):
+    ctl = _controller(domain, SIGMA0, "open")
+    sim = ctl.simulation
+    st = sim.mechanics.get_state()
+    sim.step(SIGMA0 + 0.25e6 - sim.time)
+    ctl.after_step(sim)
+    sim = ctl.simulation
+    assert ContactRule.open_set(ctl.initial_damage, sim).any()
+    ctl._frozen_pressure = sim.mechanics.get("pressure")
+    assert ctl.contact.update(ctl) == 0  # a settled set stays put
+    sim.mechanics.set_state(st)  # the open set lives in the mechanics inputs
+    assert not ContactRule.open_set(ctl.initial_damage, sim).any()
+
+
+def test_stress_helpers_match_hand_values():
+    sig = effective_stress([[1e-4, -1e-4, 5e-5]], lam=2e9, mu=1e9, insitu_stress=[[-1e5, -2e5, 0.0, 0.0]])
+    # tr e = 0: σ = 2μe + σ0
+    np.testing.assert_allclose(sig, [[1e5, -4e5, 1e5]])
+    n = np.array([[math.cos(0.3), math.sin(0.3)]])
+    rot = n[0, 0] ** 2 * sig[0, 0] + n[0, 1] ** 2 * sig[0, 1] + 2 * n[0, 0] * n[0, 1] * sig[0, 2]
+    assert normal_component(sig, n)[0] == pytest.approx(rot)
+    tensor = np.array([[sig[0, 0], sig[0, 2]], [sig[0, 2], sig[0, 1]]])
+    assert max_principal(sig)[0] == pytest.approx(np.linalg.eigvalsh(tensor)[-1], rel=1e-12)
+
+
+@pytest.mark.parametrize(("kw", "match"), [({"radius": 0.0}, "radius = 0.0"),
+                                           ({"max_iterations": 0}, "max_iterations = 0")])
+def test_contact_rule_rejects_bad_settings(kw, match):
+    with pytest.raises(ValueError, match=match):
+        ContactRule(**kw)

@@ -1,0 +1,231 @@
+r"""Contact-like damaged cells: a crack sheds σ0 only while it is open (seed §6.2).
+
+With a compressive in-situ stress σ0 (tension positive) neither uniform rule of the
+mechanics describes a fluid-filled crack in compressed rock:
+
+* ζ = 1 (the soft band keeps σ0): the band's total stress is σ0 − α^f p, so the fluid loads
+  the faces by the whole p on a stress state that is already balanced; the fault opens at the
+  *unstressed* LEFM pressure whatever the compression (§6.2: 0.5 MPa instead of 4.64 MPa);
+* ζ = ρ (the soft band sheds σ0): the rock pushes the band shut with σ_n even at p = 0, and
+  the topological derivative, quadratic and hence symmetric in K_I, nucleates all round it.
+
+A closed crack transmits the normal compression (and, with friction, shear) through its
+faces. This module therefore makes a damaged cell an **active-set contact**:
+
+* **closed**: the cell is mechanically rock again, ρ = 1, ζ = 1 and α = α_m (it carries σ0
+  and the stress the rock around puts on it; the fluid in a closed, zero-volume crack pushes
+  nothing apart), with the damaged permeability k_f (a closed fault still conducts). The
+  contact stress across it is the Terzaghi effective normal stress of a fluid-filled crack,
+  s_c = σ_t,nn + p = n·(Ce + σ0)·n + (1 − α_m)p, where σ_t = Ce + σ0 − α_m p is the cell's
+  total stress and n the band normal;
+* **open**: the faces have separated, ρ = ρ0, ζ = ρ0 (the band sheds σ0 with its stiffness)
+  and α = α^f; the faces carry the fluid pressure only.
+* closed → open when s_c ≥ 0 (the fluid pressure exceeds the total normal stress on the
+  band); open → closed when the band's normal strain n·e·n < 0 (the faces would
+  interpenetrate).
+
+The open set changes the mechanics, so it is iterated with the mechanics **at frozen
+pressure** (seed §4: the pressure does not react to the topology sub-steps) until no cell
+switches; ``max_iterations`` bounds it and :class:`ContactDidNotSettle` is raised if the set
+still changes. The two criteria are not complementary at the stiffness jump (a dry cell just
+ahead of an open tip is pulled open while stiff and pushed shut while soft), so a cell that has
+switched twice within one update is left **closed** — the contact keeps carrying compression,
+the conservative state — until the next update (the next coupling step or nucleation); each
+cell then switches at most three times. Because the stress across the band includes the poroelastic stress of the
+pressurised matrix around it, the opening pressure is −σ_t,nn, not −σ0,nn: a confined
+pressurised region is more compressed than σ0, by up to α(1−2ν)/(1−ν)·p (oedometric).
+An open fault is loaded by the net pressure p + σ_t,nn, so LEFM gives p_c ≈ −σ_t,nn + p_c(σ0 = 0).
+
+What the topological derivative sees (seed eq. 39, physics.md §1.3/§1.3b): D_T is evaluated
+in intact cells only, for an inclusion that keeps the σ0 it carried (ζ = 1 in D_T, no σ0
+eigenstress jump). Its quadratic form does not know whether that inclusion could open, so a
+unilateral gate is applied: an inclusion whose crack would stay closed releases no energy and
+is excluded (D_T F = +∞). The crack that would form in an intact cell is normal to the
+largest principal effective stress, so it is closed where
+λ_max(Ce + σ0) + (1 − α_m)p < 0 (the same s_c with the cell's own α_m and pressure). Damaged
+cells, closed or open, act on D_T only through the strain they leave in the rock: none beyond
+the poroelastic field for a closed fault, the net-pressure tip field for an open one.
+
+The band normal is the eigenvector of the smallest eigenvalue of the area-weighted covariance
+of the damaged centroids within ``radius`` of the cell (default 1.5 δ).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial import cKDTree
+
+__all__ = [
+    "ContactDidNotSettle",
+    "ContactRule",
+    "band_normals",
+    "effective_stress",
+    "max_principal",
+    "normal_component",
+]
+
+Array = NDArray[np.float64]
+
+
+class ContactDidNotSettle(RuntimeError):
+    """The open set of the damaged cells still changed after ``max_iterations`` re-solves."""
+
+
+def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool_], radius: float) -> Array:
+    """Unit normal of the damaged band at every damaged cell (zero rows for intact cells).
+
+    Examples
+    --------
+    >>> x = np.linspace(0.0, 1.0, 21)
+    >>> c = np.stack([x, 0.5 * x], axis=1)          # a band along (2, 1)/√5
+    >>> n = band_normals(c, np.ones(21), np.ones(21, bool), radius=0.2)
+    >>> bool(np.allclose(np.abs(n[10]), np.array([1.0, 2.0]) / np.sqrt(5.0)))
+    True
+    """
+    c = np.asarray(centroids, dtype=float)
+    w = np.asarray(areas, dtype=float)
+    idx = np.flatnonzero(damage)
+    out = np.zeros((c.shape[0], 2))
+    if idx.size == 0:
+        return out
+    pts, wts = c[idx], w[idx]
+    for k, nb in enumerate(cKDTree(pts).query_ball_point(pts, r=radius)):
+        q, qw = pts[nb], wts[nb]
+        d = q - (qw[:, None] * q).sum(axis=0) / qw.sum()
+        cov = (qw[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0)
+        out[idx[k]] = np.linalg.eigh(cov)[1][:, 0]
+    return out
+
+
+def effective_stress(strain: ArrayLike, *, lam: ArrayLike, mu: ArrayLike, insitu_stress: ArrayLike) -> Array:
+    """In-plane Ce + σ0 per cell, (σxx, σyy, σxy) [Pa], from the tensor strain (exx, eyy, exy).
+
+    >>> effective_stress([[1e-3, 0.0, 0.0]], lam=1e9, mu=1e9, insitu_stress=[[-1e6, 0.0, 0.0, 0.0]])
+    array([[2000000., 1000000.,       0.]])
+    """
+    e = np.asarray(strain, dtype=float)
+    lam, mu = np.asarray(lam, dtype=float), np.asarray(mu, dtype=float)
+    s0 = np.broadcast_to(np.asarray(insitu_stress, dtype=float), (e.shape[0], 4))
+    tr = e[:, 0] + e[:, 1]
+    return np.stack([lam * tr + 2 * mu * e[:, 0] + s0[:, 0], lam * tr + 2 * mu * e[:, 1] + s0[:, 1],
+                     2 * mu * e[:, 2] + s0[:, 2]], axis=1)
+
+
+def normal_component(tensor: ArrayLike, normals: ArrayLike) -> Array:
+    """n·T·n per cell for a symmetric in-plane tensor (Txx, Tyy, Txy) and unit normals (n, 2).
+
+    >>> float(normal_component([[-3.0, -1.0, 0.0]], [[0.0, 1.0]])[0])
+    -1.0
+    """
+    t, n = np.asarray(tensor, dtype=float), np.asarray(normals, dtype=float)
+    return t[:, 0] * n[:, 0] ** 2 + t[:, 1] * n[:, 1] ** 2 + 2.0 * t[:, 2] * n[:, 0] * n[:, 1]
+
+
+def max_principal(tensor: ArrayLike) -> Array:
+    """Largest eigenvalue of a symmetric in-plane tensor (Txx, Tyy, Txy) per cell.
+
+    >>> float(max_principal([[1.0, 1.0, 1.0]])[0])
+    2.0
+    """
+    t = np.asarray(tensor, dtype=float)
+    return 0.5 * (t[:, 0] + t[:, 1]) + np.hypot(0.5 * (t[:, 0] - t[:, 1]), t[:, 2])
+
+
+@dataclass(frozen=True, kw_only=True)
+class ContactRule:
+    """The active-set rule above, for a :class:`topology.TopologyController`.
+
+    The open set is the mechanics' own input (damaged cells with stiffness_factor < 1), so
+    it rolls back with the component state and needs no state of its own.
+    """
+
+    #: neighbourhood of the band normal [m]; None: 1.5 δ (a few cells across the band at the
+    #: calibration's δ/4 resolution, less than a fault length)
+    radius: float | None = None
+    #: bound on the frozen-pressure re-solves per update [-]
+    max_iterations: int = 30
+
+    def __post_init__(self) -> None:
+        if self.radius is not None and not (np.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"topology.contact.radius = {self.radius!r}: must be finite and > 0")
+        if self.max_iterations < 1:
+            raise ValueError(f"topology.contact.max_iterations = {self.max_iterations!r}: must be >= 1")
+
+    # -- what the controller writes --------------------------------------------------------
+    @staticmethod
+    def open_set(damage: NDArray[np.bool_], sim: Any) -> NDArray[np.bool_]:
+        """Damaged cells that are open now (no mechanics, e.g. during a rebuild: none)."""
+        mech = getattr(sim, "mechanics", None)
+        if mech is None:
+            return np.zeros_like(np.asarray(damage, bool))
+        return np.asarray(damage, bool) & (mech.get("stiffness_factor") < 1.0)
+
+    @staticmethod
+    def inputs(open_cells: NDArray[np.bool_], *, rho0: float, alpha_f: float, alpha_m: ArrayLike) -> dict[str, Array]:
+        """ρ, ζ and α per cell: ρ0, ρ0, α^f for open cells; the rock's 1, 1, α_m otherwise."""
+        v = np.where(open_cells, rho0, 1.0)
+        return {"stiffness_factor": v, "prestress_factor": v.copy(),
+                "biot_alpha": np.where(open_cells, alpha_f, alpha_m)}
+
+    # -- the switching criteria ------------------------------------------------------------
+    def _state(self, controller: Any) -> tuple[Any, Array, Array, Array]:
+        sim = controller.simulation
+        mech = sim.mechanics
+        e = mech.get("strain")
+        p = np.asarray(mech.get("pressure"))[sim.domain.mesh.t].mean(axis=0)
+        s0 = controller._insitu if controller._insitu is not None else np.zeros((sim.domain.n_cells, 4))
+        return sim, e, p, s0
+
+    def wanted_open(self, controller: Any) -> NDArray[np.bool_]:
+        """The open set the current (frozen-pressure) state asks for."""
+        sim, e, p, s0 = self._state(controller)
+        dmg = controller._damage
+        now = self.open_set(dmg, sim)
+        mat, s = sim.material, controller.settings
+        radius = self.radius if self.radius is not None else 1.5 * s.delta
+        n = band_normals(sim.domain.centroids, sim.domain.areas, dmg, radius)
+        s_c = normal_component(effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=s0), n) \
+            + (1.0 - mat.alpha) * p
+        opens = dmg & ~now & (s_c >= 0.0)
+        closes = now & (normal_component(e, n) < 0.0)
+        return (now | opens) & ~closes
+
+    def stays_closed(self, controller: Any, strain: Array, p_cell: Array) -> NDArray[np.bool_]:
+        """Intact cells where a new crack would be closed: λ_max(Ce + σ0) + (1 − α_m)p < 0."""
+        sim = controller.simulation
+        mat = sim.material
+        s0 = controller._insitu if controller._insitu is not None else np.zeros((sim.domain.n_cells, 4))
+        sig = effective_stress(strain, lam=mat.lam, mu=mat.mu, insitu_stress=s0)
+        return max_principal(sig) + (1.0 - mat.alpha) * p_cell < 0.0
+
+    # -- the iteration ---------------------------------------------------------------------
+    def update(self, controller: Any) -> int:
+        """Switch cells and re-solve at frozen pressure until the open set is stable.
+
+        Returns the number of re-solves (0: nothing switched). Raises
+        :class:`ContactDidNotSettle` after ``max_iterations`` re-solves that still switch cells.
+        """
+        rho0 = controller.settings.rho0
+        switches = np.zeros(controller.simulation.domain.n_cells, dtype=np.int64)
+        for it in range(self.max_iterations + 1):
+            sim = controller.simulation
+            now = self.open_set(controller._damage, sim)
+            want = self.wanted_open(controller) & (switches < 2)
+            switches += want != now
+            if np.array_equal(want, now):
+                if it:
+                    controller._update_flow_reference()
+                return it
+            if it == self.max_iterations:
+                break
+            sim.set_cell_inputs(**self.inputs(want, rho0=rho0, alpha_f=controller.settings.alpha_f,
+                                              alpha_m=sim.material.alpha))
+            controller._resolve_mechanics()
+        n_switch = int(np.count_nonzero(want != now))
+        raise ContactDidNotSettle(f"topology.contact: {n_switch} damaged cells still switch between open "
+                                  f"and closed after {self.max_iterations} frozen-pressure re-solves "
+                                  f"(t = {controller.simulation.time!r} s)")
