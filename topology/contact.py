@@ -139,8 +139,9 @@ def max_principal(tensor: ArrayLike) -> Array:
 class ContactRule:
     """The active-set rule above, for a :class:`topology.TopologyController`.
 
-    The open set is the mechanics' own input (damaged cells with stiffness_factor < 1), so
-    it rolls back with the component state and needs no state of its own.
+    The open set is the mechanics' own inputs (damaged cells with stiffness_factor < 1 and
+    prestress_factor < 1), so it rolls back with the component state and needs no state of
+    its own.
     """
 
     #: neighbourhood of the band normal [m]; None: 1.5 δ (a few cells across the band at the
@@ -158,11 +159,13 @@ class ContactRule:
     # -- what the controller writes --------------------------------------------------------
     @staticmethod
     def open_set(damage: NDArray[np.bool_], sim: Any) -> NDArray[np.bool_]:
-        """Damaged cells that are open now (no mechanics, e.g. during a rebuild: none)."""
+        """Damaged cells that are open now: the rule's own signature ρ < 1 and ζ < 1 (a fault set
+        by the scene builder, ρ0 with ζ = 1, counts as closed; no mechanics, e.g. during a
+        rebuild: none)."""
         mech = getattr(sim, "mechanics", None)
         if mech is None:
             return np.zeros_like(np.asarray(damage, bool))
-        return np.asarray(damage, bool) & (mech.get("stiffness_factor") < 1.0)
+        return np.asarray(damage, bool) & (mech.get("stiffness_factor") < 1.0) & (mech.get("prestress_factor") < 1.0)
 
     @staticmethod
     def inputs(open_cells: NDArray[np.bool_], *, rho0: float, alpha_f: float, alpha_m: ArrayLike) -> dict[str, Array]:

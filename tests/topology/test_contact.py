@@ -169,3 +169,26 @@ def test_stress_helpers_match_hand_values():
 def test_contact_rule_rejects_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):
         ContactRule(**kw)
+
+
+def test_scene_key_open_builds_a_controller_with_the_rule():
+    from pathlib import Path
+
+    import topology
+    from coupler.build import build_simulation
+    from coupler.scene import SceneError, load_scene
+
+    path = Path(__file__).resolve().parents[2] / "scenes" / "stratified_case1.toml"
+    scene = load_scene(path)
+    assert scene.insitu_stress.follows_damage == "open"
+    ctl = topology.build_controller(scene, build_simulation(scene))
+    assert isinstance(ctl.contact, ContactRule)
+    assert ctl.settings.prestress_follows_damage is False  # D_T: the inclusion keeps σ0 (eq. 39)
+    # the fault starts closed: the rock's stiffness and prestress, the damaged permeability
+    mech, flow = ctl.simulation.mechanics, ctl.simulation.flow
+    fault = ctl.initial_damage
+    assert np.all(mech.get("stiffness_factor")[fault] == 1.0)
+    assert np.all(mech.get("prestress_factor") == 1.0)
+    assert np.all(flow.get("permeability")[fault] > flow.get("permeability")[~fault].max())
+    with pytest.raises(SceneError, match=r"insitu_stress.follows_damage: allowed: true, false, 'open'"):
+        load_scene(path, ["insitu_stress.follows_damage='opne'"])
