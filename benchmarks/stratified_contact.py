@@ -1,0 +1,119 @@
+"""Seed §6.2 with the contact-like prestress rule: critical pressure and propagation start.
+
+Usage::
+
+    python benchmarks/stratified_contact.py [--scenes stratified_case1 ...] [--after 0]
+                                            [--docs docs] [--set key=value ...]
+
+Runs the runner's loop (``coupler.build.build_simulation``, ``topology.build_controller``,
+``sim.step`` / ``controller.after_step``) on the scene's own step size until the first
+nucleation, plus ``--after`` steps, and merges into ``<docs>/stratified-contact.json`` per
+scene: the critical well pressure and time located inside the step, the same at step
+resolution, the paper's values, the events, the cells, and the wall and CPU time
+(``time.process_time``) per step. The scenes' 200 steps to 24 h are not run: after the first
+nucleation a step costs minutes (docs/paper-reproduction.md), and p_c and the start of
+propagation are decided before.
+
+Wall times are those of this machine (2 cores shared with other jobs); they are a report,
+not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+PAPER = {"stratified_case1": {"critical_pressure_MPa": 4.64, "propagation_start_h": 7.0},
+         "stratified_case2": {"critical_pressure_MPa": 6.00, "propagation_start_h": 9.0}}
+
+
+def fault_stats(ctl, sim) -> dict:
+    """Contact stress s_c = n·(Ce + σ0)·n + (1 − α)p and total normal stress on the initial fault [MPa]."""
+    from topology.contact import band_normals, effective_stress, normal_component
+
+    mech, mat, dom = sim.mechanics, sim.material, sim.domain
+    fault = ctl.initial_damage
+    p = mech.get("pressure")[dom.mesh.t].mean(axis=0)
+    n = band_normals(dom.centroids, dom.areas, fault, 1.5 * ctl.settings.delta)
+    sig = effective_stress(mech.get("strain"), lam=mat.lam, mu=mat.mu, insitu_stress=ctl._insitu)
+    alpha = mech.get("biot_alpha")
+    s_c = (normal_component(sig, n) + (1.0 - alpha) * p)[fault] / 1e6
+    total = (normal_component(sig, n) - alpha * p)[fault] / 1e6
+    is_open = (mech.get("stiffness_factor") < 1) & (ctl.damage > 0)
+    return {"t_h": sim.time / 3600, "p_bar_MPa": sim.schedule(sim.time) / 1e6,
+            "fault_pressure_median_MPa": float(np.median(p[fault]) / 1e6),
+            "open_cells": int(is_open.sum()), "damaged_cells": int((ctl.damage > 0).sum()),
+            "s_c_min_MPa": float(s_c.min()), "s_c_median_MPa": float(np.median(s_c)),
+            "s_c_max_MPa": float(s_c.max()), "total_normal_median_MPa": float(np.median(total))}
+
+
+def run_scene(name: str, overrides: list[str], after: int) -> dict:
+    """Step ``name`` until the first nucleation and ``after`` more steps; return the record."""
+    import topology
+    from coupler.build import build_simulation
+    from coupler.scene import load_scene
+
+    scene = load_scene(ROOT / "scenes" / f"{name}.toml", overrides)
+    sim = build_simulation(scene)
+    ctl = topology.build_controller(scene, sim)
+    sim = ctl.simulation
+    walls, cpus, history = [], [], []
+    left = None
+    for k in range(scene.time.steps):
+        w, c = time.perf_counter(), time.process_time()
+        report = sim.step(scene.time.dt)
+        ctl.after_step(sim, report)
+        sim = ctl.simulation
+        walls.append(time.perf_counter() - w)
+        cpus.append(time.process_time() - c)
+        history.append(fault_stats(ctl, sim) if ctl.contact is not None else {"t_h": sim.time / 3600})
+        print(f"{name}: step {k + 1} {history[-1]}, {len(ctl.events)} events, {walls[-1]:.1f} s", flush=True)
+        if ctl.critical_pressure is not None and left is None:
+            left = after
+        if left is not None:
+            if left == 0:
+                break
+            left -= 1
+    first = ctl.events[0] if ctl.events else None
+    summary = ctl.summary()
+    summary.pop("mesh_history", None)
+    return {"scene": f"scenes/{name}.toml", "overrides": overrides, "paper": PAPER.get(name, {}),
+            "steps_done": len(walls), "time_reached_s": float(sim.time),
+            "critical_pressure_MPa": None if ctl.critical_pressure is None else ctl.critical_pressure / 1e6,
+            "critical_pressure_step_MPa": (None if ctl.critical_pressure_step is None
+                                           else ctl.critical_pressure_step / 1e6),
+            "nucleation_time_h": None if ctl.nucleation_time is None else ctl.nucleation_time / 3600,
+            "step_wall_s_median": sorted(walls)[len(walls) // 2], "step_wall_s_max": max(walls),
+            "wall_time_s": sum(walls), "cpu_time_s": sum(cpus), "history": history,
+            "first_event": None if first is None else first.as_dict(), **summary}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scenes", nargs="+", default=list(PAPER))
+    ap.add_argument("--after", type=int, default=0, help="steps to run after the first nucleation")
+    ap.add_argument("--docs", type=Path, default=ROOT / "docs")
+    ap.add_argument("--set", dest="overrides", action="append", default=[])
+    args = ap.parse_args(argv)
+    out = args.docs / "stratified-contact.json"
+    for name in args.scenes:
+        entry = run_scene(name, args.overrides, args.after)
+        data = json.loads(out.read_text()) if out.exists() else {}
+        data[name] = entry
+        tmp = out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        tmp.replace(out)
+        print(json.dumps({k: entry[k] for k in ("critical_pressure_MPa", "nucleation_time_h", "wall_time_s")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
