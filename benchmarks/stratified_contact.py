@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/stratified_contact.py [--scenes stratified_case1 ...] [--after 0]
-                                            [--docs docs] [--set key=value ...]
+                                            [--docs docs] [--set key=value ...] [--tag T]
 
 Runs the runner's loop (``coupler.build.build_simulation``, ``topology.build_controller``,
 ``sim.step`` / ``controller.after_step``) on the scene's own step size until the first
@@ -102,12 +102,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--after", type=int, default=0, help="steps to run after the first nucleation")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
+    ap.add_argument("--tag", default="", help="store the entries as '<scene>:<tag>' (variants)")
     args = ap.parse_args(argv)
     out = args.docs / "stratified-contact.json"
     for name in args.scenes:
         entry = run_scene(name, args.overrides, args.after)
         data = json.loads(out.read_text()) if out.exists() else {}
-        data[name] = entry
+        data[f"{name}:{args.tag}" if args.tag else name] = entry
         tmp = out.with_suffix(".tmp")
         tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
         tmp.replace(out)
