@@ -31,10 +31,12 @@ still changes. The two criteria are not complementary at the stiffness jump (a d
 ahead of an open tip is pulled open while stiff and pushed shut while soft), so a cell that has
 switched twice within one update is left **closed** — the contact keeps carrying compression,
 the conservative state — until the next update (the next coupling step or nucleation); each
-cell then switches at most three times. Because the stress across the band includes the poroelastic stress of the
-pressurised matrix around it, the opening pressure is −σ_t,nn, not −σ0,nn: a confined
-pressurised region is more compressed than σ0, by up to α(1−2ν)/(1−ν)·p (oedometric).
-An open fault is loaded by the net pressure p + σ_t,nn, so LEFM gives p_c ≈ −σ_t,nn + p_c(σ0 = 0).
+cell then switches at most three times.
+
+Because the stress across the band includes the poroelastic stress of the pressurised matrix
+around it, the opening pressure is −σ_t,nn, not −σ0,nn: a confined pressurised region is more
+compressed than σ0, by up to α(1−2ν)/(1−ν)·p (oedometric). An open fault is loaded by the net
+pressure p + σ_t,nn, so LEFM gives p_c ≈ −σ_t,nn + p_c(σ0 = 0).
 
 What the topological derivative sees (seed eq. 39, physics.md §1.3/§1.3b): D_T is evaluated
 in intact cells only, for an inclusion that keeps the σ0 it carried (ζ = 1 in D_T, no σ0
