@@ -26,10 +26,14 @@ at a given δ/h; only the crack-tip position relative to the grid (the phase) th
 Crack path (seed §6.1 geometry, as in ``tests/topology/test_orientation.py``): a fault of
 half-length 0.4 m at 30° in an 8 m block, grown at the located p_c with tip refinement:
 
-* ``path-h``: uniaxial vertical compression 0.8 MPa, δ = 5 cm, tip refinement size δ/2, δ/4, δ/8;
+* ``path-h``, ``path-h-10cm``: uniaxial vertical compression 0.8 MPa, δ = 5 cm (and 10 cm), tip
+  refinement size δ/4 (the reference of the series), δ/2, δ/8;
 * ``path-delta``: the same at δ/h = 4 for δ = 2.5, 5, 10 cm;
 * ``straight-h``: isotropic compression 0.4 MPa (no preferred direction: LEFM grows the crack
-  straight at 30°), δ = 5 cm, h = δ/2, δ/4, δ/8: a direct measure of mesh bias in the direction.
+  straight at 30°), δ = 5 cm, h = δ/2, δ/4, δ/8: a direct measure of mesh bias in the direction;
+* ``straight-angle``: the same with the fault at 0° and −30° (h = δ/4) and at 0° (h = δ/8). The
+  structured mesh has edges at 0°, 90° and +45° only, so a bias that depends on the fault angle
+  in that pattern is the mesh's.
 
 Per wing the path is the sequence of inclusion centroids (one point per nucleation); measured are
 the principal axis of the new damage farther than 0.1 m from the fault (``angle_far_deg``), the
@@ -53,6 +57,25 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
+__all__ = [
+    "PathResult",
+    "PcResult",
+    "angle_resolution",
+    "crack_case",
+    "critical_pressure_run",
+    "domain_factor",
+    "fit_trend",
+    "griffith_unit_stress",
+    "grow",
+    "lateral_offset",
+    "one_tip_run",
+    "onset_from_unit_solve",
+    "path_deviation",
+    "path_rows",
+    "polyline_distance",
+    "sharp_crack_ratio",
+]
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -67,6 +90,8 @@ DELTA_OVER_A = tuple(8.0 / n for n in (267, 160, 128, 107, 80, 53, 40))
 A_PATH, ANGLE, PATH_DOMAIN_FACTOR = 0.4, 30.0, 20.0
 #: distance from the initial fault beyond which new damage counts as "turned" [m] (2δ at δ = 5 cm)
 FAR = 0.1
+#: band grown in the uniaxial path studies, both wings together [m] (as the orientation test)
+GROWTH = 1.3
 #: uniaxial vertical and isotropic in-situ stress of the path studies [Pa], tension positive
 UNIAXIAL = (0.0, -0.8e6)
 ISOTROPIC = (-0.4e6, -0.4e6)
@@ -259,6 +284,8 @@ class PathResult:
     #: tip refinement size [m] (base band and tips at δ/2)
     h: float
     stress: tuple[float, float]
+    #: initial fault angle [deg]
+    angle_deg: float
     p_c: float
     cells: int
     nucleations: int
@@ -279,8 +306,8 @@ def fault_tips(a: float = A_PATH, angle_deg: float = ANGLE) -> dict[int, Array]:
 
 
 def grow(*, delta: float, h: float, stress: tuple[float, float], growth: float, study: str = "path",
-         max_steps: int = 80) -> PathResult:
-    """Pressurise the 30° fault to its located p_c, hold it there and grow ``growth`` metres of band.
+         angle_deg: float = ANGLE, max_steps: int = 80) -> PathResult:
+    """Pressurise the fault (at ``angle_deg``) to its located p_c, hold it there and grow ``growth`` metres of band.
 
     Base mesh: the band and tips at δ/2 in an 8 m block (as in the orientation tests); the
     controller refines ahead of the tips to ``h`` (``RefinementSettings.size``).
@@ -295,10 +322,10 @@ def grow(*, delta: float, h: float, stress: tuple[float, float], growth: float, 
     if growth <= 0:
         raise ValueError(f"growth = {growth!r}: must be > 0")
     t0, c0 = time.perf_counter(), time.process_time()
-    case = CrackCase(a=A_PATH, delta=delta, domain_factor=PATH_DOMAIN_FACTOR, angle_deg=ANGLE,
+    case = CrackCase(a=A_PATH, delta=delta, domain_factor=PATH_DOMAIN_FACTOR, angle_deg=angle_deg,
                      insitu_stress=(stress[0], stress[1], 0.0, 0.0))
     d = crack_domain(A_PATH, delta, h_tip=delta / 2, h_band=delta / 2, domain_factor=PATH_DOMAIN_FACTOR,
-                     angle_deg=ANGLE)
+                     angle_deg=angle_deg)
     ctl = pressurized_crack(case, domain=d, rate=1e6, max_inner_iterations=4,
                             refinement=RefinementSettings(enabled=True, size=h))
     with warnings.catch_warnings():
@@ -310,10 +337,26 @@ def grow(*, delta: float, h: float, stress: tuple[float, float], growth: float, 
                 break
             _step(ctl, 0.1)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    far_angle, far_cells = far_direction(ctl)
-    return PathResult(study=study, delta=delta, h=h, stress=stress, p_c=float(ctl.critical_pressure),
+    far_angle, far_cells = far_direction(ctl, angle_deg)
+    return PathResult(study=study, delta=delta, h=h, stress=stress, angle_deg=angle_deg,
+                      p_c=float(ctl.critical_pressure),
                       cells=ctl.simulation.domain.n_cells, nucleations=len(ctl.events), wall_s=wall, cpu_s=cpu,
                       angle_far_deg=far_angle, cells_far=far_cells, path=inclusion_paths(ctl))
+
+
+def angle_resolution(delta: float, growth: float = GROWTH) -> float:
+    """How well the direction of a grown band is defined [deg]: atan(δ/(2L)).
+
+    L = growth/2 − FAR is the length of one wing's measured part; a band of width δ and length
+    L has its axis defined to within a half-width over that length.
+
+    >>> round(angle_resolution(0.05), 2)
+    2.6
+    """
+    length = growth / 2 - FAR
+    if not (delta > 0 and length > 0):
+        raise ValueError(f"angle_resolution: δ = {delta!r}, growth = {growth!r}: need δ > 0 and growth > {2 * FAR}")
+    return math.degrees(math.atan(delta / (2 * length)))
 
 
 def _step(ctl, dt: float) -> None:
@@ -330,7 +373,7 @@ def _ramp_to_onset(ctl, *, dt: float = 0.1, t_max: float = 4.0) -> None:
         raise RuntimeError(f"no nucleation up to p̄ = {t_max} MPa")
 
 
-def far_direction(ctl) -> tuple[dict[int, float], dict[int, int]]:
+def far_direction(ctl, angle_deg: float = ANGLE) -> tuple[dict[int, float], dict[int, int]]:
     """Per wing: principal axis [deg] and count of new damaged cells farther than FAR from the fault."""
     from topology import principal_direction
     from topology.griffith import segment_distance
@@ -338,7 +381,7 @@ def far_direction(ctl) -> tuple[dict[int, float], dict[int, int]]:
     dom = ctl.simulation.domain
     c = dom.centroids
     new = (ctl.damage > 0) & ~ctl.initial_damage
-    far = new & (segment_distance(c.T, half_length=A_PATH, angle_deg=ANGLE) > FAR)
+    far = new & (segment_distance(c.T, half_length=A_PATH, angle_deg=angle_deg) > FAR)
     angles, counts = {}, {}
     for side in (1, -1):
         m = far & (np.sign(c[:, 0]) == side)
@@ -396,14 +439,14 @@ def _reach(path: Array) -> float:
     return float(_dist_from_start(path).max())
 
 
-def lateral_offset(path: Array, side: int, *, tips: dict[int, Array] | None = None) -> float:
+def lateral_offset(path: Array, side: int, *, angle_deg: float = ANGLE) -> float:
     """Horizontal distance from the initial tip to the turned part of a wing [m].
 
     The turned part is the half of the path farthest (vertically) from the tip; under a
     vertical maximum compression it runs vertically, so this is the distance over which the
     crack moved sideways before it turned.
     """
-    tip = (tips or fault_tips())[side]
+    tip = fault_tips(angle_deg=angle_deg)[side]
     if len(path) < 4:
         return math.nan
     dy = np.abs(path[:, 1] - tip[1])
@@ -440,13 +483,17 @@ def path_studies(*, quick: bool = False) -> list[PathResult]:
     rows: list[PathResult] = []
     d = 0.05
     for n in (2, 4) if quick else (4, 2, 8):
-        rows.append(grow(study="path-h", delta=d, h=d / n, stress=UNIAXIAL, growth=1.3))
+        rows.append(grow(study="path-h", delta=d, h=d / n, stress=UNIAXIAL, growth=GROWTH))
     if not quick:
+        for n in (4, 2, 8):
+            rows.append(grow(study="path-h-10cm", delta=0.1, h=0.1 / n, stress=UNIAXIAL, growth=GROWTH))
         rows.append(replace(rows[0], study="path-delta"))  # δ = 5 cm, h = δ/4: the same run
         for delta in (0.025, 0.1):
-            rows.append(grow(study="path-delta", delta=delta, h=delta / 4, stress=UNIAXIAL, growth=1.3))
+            rows.append(grow(study="path-delta", delta=delta, h=delta / 4, stress=UNIAXIAL, growth=GROWTH))
         for n in (4, 2, 8):
             rows.append(grow(study="straight-h", delta=d, h=d / n, stress=ISOTROPIC, growth=0.8))
+        for angle, n in ((0.0, 4), (-30.0, 4), (0.0, 8)):
+            rows.append(grow(study="straight-angle", delta=d, h=d / n, stress=ISOTROPIC, growth=0.8, angle_deg=angle))
     return rows
 
 
@@ -461,7 +508,8 @@ def path_rows(results: list[PathResult]) -> list[dict]:
                 "study": r.study, "wing": side, "delta_m": r.delta, "h_m": r.h, "delta_over_h": r.delta / r.h,
                 "sxx_Pa": r.stress[0], "syy_Pa": r.stress[1], "p_c_Pa": r.p_c, "cells": r.cells,
                 "nucleations": r.nucleations, "angle_far_deg": r.angle_far_deg[side],
-                "cells_far": r.cells_far[side], "lateral_offset_m": lateral_offset(r.path[side], side),
+                "cells_far": r.cells_far[side], "fault_angle_deg": r.angle_deg,
+                "lateral_offset_m": lateral_offset(r.path[side], side, angle_deg=r.angle_deg),
                 "path_dev_m": path_deviation(r.path[side], ref[r.study].path[side]),
                 "wall_s": r.wall_s, "cpu_s": r.cpu_s})
     return out
@@ -483,7 +531,7 @@ def pc_rows(results: list[PcResult]) -> list[dict]:
 
 FIELDS = ["study", "wing", "a_m", "delta_m", "h_m", "delta_over_h", "delta_over_a", "phase", "domain_factor",
           "sxx_Pa", "syy_Pa", "cells", "nucleations", "p_c_Pa", "p_lefm_Pa", "ratio", "ratio_one_tip",
-          "angle_far_deg", "cells_far", "lateral_offset_m", "path_dev_m", "wall_s", "cpu_s"]
+          "fault_angle_deg", "angle_far_deg", "cells_far", "lateral_offset_m", "path_dev_m", "wall_s", "cpu_s"]
 
 
 def machine() -> str:
@@ -627,19 +675,3 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-
-__all__ = [
-    "PathResult",
-    "PcResult",
-    "crack_case",
-    "critical_pressure_run",
-    "domain_factor",
-    "fit_trend",
-    "grow",
-    "lateral_offset",
-    "one_tip_run",
-    "onset_from_unit_solve",
-    "path_deviation",
-    "path_rows",
-    "polyline_distance",
-]
