@@ -583,14 +583,19 @@ def plot(path: Path, pcs: list[PcResult], paths: list[PathResult], fits: dict[st
 
 
 def _plot_pc_h(ax, pcs: list[PcResult]) -> None:
-    for i, da in enumerate(sorted({round(r.delta / r.a, 6) for r in pcs if r.study == "pc-h"})):
-        sel = sorted((r for r in pcs if r.study == "pc-h" and round(r.delta / r.a, 6) == da), key=lambda r: r.h)
-        ax.semilogx([r.h / r.delta for r in sel], [r.ratio for r in sel], "o-", color=f"C{i}", label=f"δ/a = {da:g}")
-    ph = [r for r in pcs if r.study == "pc-phase"]
-    ax.semilogx([r.h / r.delta for r in ph], [r.ratio for r in ph], "x", color="C0",
-                label="δ/a = 1/16, tip moved by ¼…¾ cell")
+    spans = sorted({round(r.delta / r.a, 4) for r in pcs if r.study == "pc-h"})
+    for i, da in enumerate(spans):
+        sel = sorted((r for r in pcs if r.study == "pc-h" and round(r.delta / r.a, 4) == da), key=lambda r: r.h)
+        ax.plot([r.h / r.delta for r in sel], [r.ratio for r in sel], "o-", color=f"C{i}", label=f"δ/a = {da:g}")
+        ph = [r for r in pcs if r.study == "pc-phase" and abs(r.delta / A - da) < 1e-9]
+        if ph:
+            ax.plot([r.h / r.delta for r in ph], [r.ratio for r in ph], "x", color=f"C{i}",
+                    label=f"δ/a = {da:g}, tip moved by ¼, ½, ¾ of a cell")
+    ax.set_xscale("log")
+    ax.set_xticks([1 / 8, 1 / 4, 1 / 2], ["δ/8", "δ/4", "δ/2"])
+    ax.minorticks_off()
     ax.axhline(1.0, color="k", lw=0.8)
-    ax.set_xlabel("h/δ (tip refinement target)")
+    ax.set_xlabel("h (tip refinement target)")
     ax.set_ylabel(r"$p_c/p_{LEFM}$")
     ax.set_title("p_c against the tip element size at fixed δ", fontsize=9)
     ax.legend(fontsize=7)
@@ -612,6 +617,8 @@ def _plot_pc_delta(ax, pcs: list[PcResult], fits: dict[str, float], sharp: list[
     ax.semilogx(x, fits["sqrt_intercept"] + fits["sqrt_slope"] * np.sqrt(x), "k--", lw=0.8,
                 label=f"fit {fits['sqrt_intercept']:.3f} + {fits['sqrt_slope']:.3f}√(δ/a)")
     ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks([0.03, 0.05, 0.1, 0.2], ["0.03", "0.05", "0.1", "0.2"])
+    ax.minorticks_off()
     ax.set_xlabel("δ/a")
     ax.set_ylabel(r"$p_c/p_{LEFM}$")
     ax.set_title(f"p_c against δ at a = {A} m (c calibrated at δ/a = 1/16)", fontsize=9)
