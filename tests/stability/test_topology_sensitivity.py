@@ -108,8 +108,8 @@ def test_delta_trend_has_the_sign_of_the_sharp_crack_theory(sweep):
     rate_sharp = np.polyfit(np.log(x), np.log(sharp), 1)[0]
     assert rate_sharp > 0, f"sharp-crack reference: {sharp}"
     assert rate_fe > 0, f"FE: p_c/p_LEFM = {fe} at δ/a = {x}"
-    # the rise is larger than the mesh tolerance, so its sign is not grid noise; measured +9.1 %
-    # (FE, fitted exponent 0.047) and +19 % (sharp crack, 0.093) from δ/a = 0.03 to 0.2
+    # the rise is larger than the mesh tolerance, so its sign is not grid noise; measured 0.091
+    # (FE, fitted exponent 0.047) and 0.19 (sharp crack, 0.093) from δ/a = 0.03 to 0.2
     assert fe[-1] - fe[0] > MESH_TOL
     # the δ/a → 0 limit lies below LEFM: the √(δ/a) fit's intercept (measured 0.913 here, 0.916
     # over the seven points of the chart) and the sharp-crack limit √(c/c_s) = 0.879 are both
