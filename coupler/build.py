@@ -8,9 +8,12 @@ facet midpoints (boundaries):
 * layers ``y_min ≤ y < y_max`` and regions (box, disc, band) override the base material in
   order, then the seeded noise s ~ U(0, amplitude) per cell gives
   :math:`k_\tau = k(1-\tau_p s)` and :math:`E_\tau = E(1-\tau_e s)` (seed §6.2);
-* the fault band (centre c, length h, width δ, angle θ) is the region ``fault``: cells with
-  :math:`|(x-c)\cdot t| \le h/2` and :math:`|(x-c)\cdot n| \le \delta/2`. It starts damaged:
-  stiffness factor ρ0, Biot α_f and permeability γ_f k (``topology`` section);
+* the fault (centre c, length h, width δ, angle θ, ``shape``) is the region ``fault``: cells
+  whose centroid lies within δ/2 of the segment (``stadium``, the default) or in the
+  h × δ rectangle, by the topology controller's :func:`topology.controller.fault_mask`, so
+  the refinement zones, the damaged band without topology and the controller's initial
+  damage are the same cells. It starts damaged: stiffness factor ρ0, Biot α_f and
+  permeability γ_f k (``topology`` section);
 * the well is the boundary ``well`` (facets whose midpoints lie on the segment) or the
   region ``well`` (cells in the disc).
 
@@ -89,8 +92,29 @@ def band_predicate(center: tuple[float, float], length: float, width: float, ang
 
 
 def fault_predicate(fault: Fault, margin: float = 0.0) -> Predicate:
-    """The fault band, optionally grown by ``margin`` on every side."""
-    return band_predicate(fault.center, fault.length + 2 * margin, fault.width + 2 * margin, fault.angle)
+    """The fault's cells (centroid test), optionally grown by ``margin`` on every side.
+
+    One definition for every use of the fault: the region ``fault`` (damaged band when
+    topology is off, initial damage of the controller, which reads that region) and the
+    ``shape = "fault"`` refinement zones all call the controller's
+    :func:`topology.controller.fault_mask` with ``fault.shape``. Growing a stadium (the
+    points within δ/2 of the segment) by ``margin`` keeps the segment and widens the
+    radius; a rectangle grows on all four sides.
+
+    >>> from coupler.scene import Fault
+    >>> f = Fault(center=(0.0, 0.0), length=1.0, width=0.2)
+    >>> fault_predicate(f)(np.array([[0.55, 0.55, 0.0], [0.0, 0.09, 0.0]])).tolist()
+    [True, False, True]
+    """
+    from topology.controller import fault_mask
+
+    grow = 2 * margin if fault.shape == "rectangle" else 0.0
+
+    def inside(x: NDArray[np.float64]) -> NDArray[np.bool_]:
+        return fault_mask(np.asarray(x, dtype=float).T, center=fault.center, length=fault.length + grow,
+                          width=fault.width + 2 * margin, angle_deg=fault.angle, shape=fault.shape)
+
+    return inside
 
 
 def _disc(center: tuple[float, float], radius: float) -> Predicate:

@@ -697,6 +697,9 @@ class Fluid:
 class Fault:
     """Pre-existing geological fault: a band of length h and width δ (region ``fault``).
 
+    ``shape`` decides which cells are in it (:func:`coupler.build.fault_predicate`), for the
+    refinement zones, the damaged band and the topology controller alike.
+
     Its cells start damaged: stiffness ρ0·C, Biot α_f and permeability γ_f·k, with ρ0, α_f
     and γ_f from the ``topology`` section.
     """
@@ -706,8 +709,8 @@ class Fault:
     width: float = param(Quantity("m", gt=0), doc="δ [m]")
     angle: float = param(Quantity("degree"), 0.0, "from the x axis, counter-clockwise [degree]")
     shape: str = param(Choice(("stadium", "rectangle")), "stadium",
-                       "band ends of the topology controller's initial damage: rounded (mesh-converged "
-                       "p_c) or square; the scene's `fault` region is the rectangle")
+                       "band ends: rounded (within δ/2 of the segment; mesh-converged p_c) or square; "
+                       "one definition for the region `fault`, its refinement zones and the initial damage")
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -232,23 +232,50 @@ def test_layers_regions_and_seeded_noise_give_per_cell_values() -> None:
     np.testing.assert_array_equal(again.E, c.material.E)  # seeded
 
 
-def test_fault_band_is_refined_and_starts_damaged() -> None:
-    scene = load_scene(TERZAGHI, [("fault", FAULT), ("mesh.refine", [{"shape": "fault", "margin": 0.1, "size": 0.05}]),
+def _segment_distance(x: np.ndarray, center: np.ndarray, angle_deg: float, length: float) -> tuple[np.ndarray, ...]:
+    """Along- and across-coordinates of points x relative to the fault, and the distance to its segment."""
+    th = math.radians(angle_deg)
+    rel = x - center
+    along, across = rel @ [math.cos(th), math.sin(th)], rel @ [-math.sin(th), math.cos(th)]
+    return along, across, np.hypot(along - np.clip(along, -length / 2, length / 2), across)
+
+
+@pytest.mark.parametrize("shape", ["stadium", "rectangle"])
+def test_fault_band_is_refined_and_starts_damaged(shape: str) -> None:
+    import topology
+
+    scene = load_scene(TERZAGHI, [("fault", {**FAULT, "shape": shape}),
+                                  ("mesh.refine", [{"shape": "fault", "margin": 0.1, "size": 0.05}]),
                                   "topology.rho0=1e-4", "topology.permeability_contrast=100"])
     sim = build_simulation(scene)
     d = sim.domain
     cells = d.regions["fault"]
     assert cells.size > 0
-    assert d.h_cells()[cells].max() <= 0.05 * (1 + 1e-9)
-    th = math.radians(30)
-    rel = d.centroids[cells] - np.array([0.5, 5.0])
-    assert np.all(np.abs(rel @ [math.cos(th), math.sin(th)]) <= 0.3 + 1e-12)
-    assert np.all(np.abs(rel @ [-math.sin(th), math.cos(th)]) <= 0.05 + 1e-12)
+    along, across, dist = _segment_distance(d.centroids, np.array([0.5, 5.0]), 30.0, 0.6)
+    # the geometric definition, written out independently of coupler.build (1e-12: round-off of the rotation)
+    box = (np.abs(along) <= 0.3 + 1e-12) & (np.abs(across) <= 0.05 + 1e-12)
+    expected = dist <= 0.05 + 1e-12 if shape == "stadium" else box
+    np.testing.assert_array_equal(np.flatnonzero(expected), np.sort(cells))
+    if shape == "stadium":
+        assert np.any(np.abs(along[cells]) > 0.3)  # the rounded ends reach past the segment
+    # refinement zone: the same shape grown by the margin 0.1 m
+    grown = dist <= 0.15 if shape == "stadium" else (np.abs(along) <= 0.4) & (np.abs(across) <= 0.15)
+    assert d.h_cells()[grown].max() <= 0.05 * (1 + 1e-9)
     rho = sim.mechanics.get("stiffness_factor")
     k = sim.flow.get("permeability")
     assert np.all(rho[cells] == 1e-4)
     assert np.count_nonzero(rho < 1) == cells.size
     np.testing.assert_allclose(k[cells], 100 * 9.86e-14)
+    # the controller's initial damage is the same cells, by the region and by its own fault_mask
+    topo = load_scene(TERZAGHI, [("fault", {**FAULT, "shape": shape}),
+                                 ("mesh.refine", [{"shape": "fault", "margin": 0.1, "size": 0.05}]),
+                                 "topology.enabled=true", "topology.fracture_energy=100 J/m^2"])
+    tsim = build_simulation(topo)
+    ctl = topology.build_controller(topo, tsim)
+    np.testing.assert_array_equal(np.flatnonzero(ctl.initial_damage), np.sort(tsim.domain.regions["fault"]))
+    own = topology.fault_mask(tsim.domain.centroids, center=(0.5, 5.0), length=0.6, width=0.1, angle_deg=30.0,
+                              shape=shape)
+    np.testing.assert_array_equal(own, ctl.initial_damage)
 
 
 def test_unresolved_fault_band_is_a_scene_error() -> None:
