@@ -35,6 +35,7 @@ from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams, RigidPlate, Roller, Traction
 from components.mesh import Domain, RefinementZone, rectangle, with_rectangle_boundaries
 
+from .adaptive import AdaptiveSettings
 from .api import Simulation
 from .scene import Fault, Issue, Layer, MaterialRegion, Scene, SceneError, Well
 from .schedule import WellSchedule
@@ -42,6 +43,7 @@ from .schedule import WellSchedule
 __all__ = [
     "Components",
     "boundary_predicates",
+    "build_adaptive_settings",
     "build_components",
     "build_domain",
     "build_flow_params",
@@ -316,6 +318,33 @@ def build_schedule(scene: Scene) -> WellSchedule:
     """p̄(t) = min(p0 + r t, cap)."""
     s = scene.schedule
     return WellSchedule(p0=s.p0, rate=s.rate, cap=s.cap)
+
+
+def build_adaptive_settings(scene: Scene) -> AdaptiveSettings:
+    """The step-size control of ``[time]`` with ``adaptive = true``; the accuracy sets it all.
+
+    ``p_ref`` is ``time.pressure_scale``, else |p̄(end)| of the schedule, else (None) the
+    largest |p| after the first step. The coupling tolerance is ``coupling_fraction`` × the
+    predicted local error with the scene's ``coupling.rel_tol`` as its floor. An event is
+    crossed by ``event_dt``, by default the time in which the ramp moves p̄ by
+    accuracy·p_ref (the p_c resolution the accuracy asks for), kept in [dt_min, dt_max].
+
+    >>> from coupler.scene import load_scene
+    >>> from pathlib import Path
+    >>> a = build_adaptive_settings(load_scene(Path(__file__).parents[1] / "scenes" / "insitu_uniaxial.toml",
+    ...                                        ["time.adaptive=true"]))
+    >>> a.p_ref, round(a.event_dt, 3), a.coupling_floor
+    (8000000.0, 43.2, 1e-08)
+    """
+    t = scene.time
+    sched = build_schedule(scene)
+    p_ref = t.pressure_scale if t.pressure_scale is not None else (abs(sched(t.end)) or None)
+    event_dt = t.event_dt
+    if event_dt is None and p_ref is not None and sched.rate != 0:
+        event_dt = float(np.clip(t.accuracy * p_ref / abs(sched.rate), t.step_min, t.step_max))
+    return AdaptiveSettings(accuracy=t.accuracy, p_ref=p_ref, dt_min=t.step_min, dt_max=t.step_max,
+                            coupling_fraction=t.coupling_fraction, coupling_floor=scene.coupling.rel_tol,
+                            event_dt=event_dt)
 
 
 def build_components(scene: Scene) -> Components:

@@ -104,7 +104,8 @@ def _progress_bar() -> tuple[Callable[..., None] | None, Callable[[], None]]:
         if "bar" not in bar:
             bar["bar"] = tqdm(total=p.steps, initial=p.step - 1, unit="step", file=sys.stderr, dynamic_ncols=True)
         bar["bar"].update(1)
-        bar["bar"].set_postfix_str(f"t = {p.time:.4g}/{p.end:.4g} s, coupling iterations {p.iterations}")
+        dt = "" if p.steps is not None or p.dt is None else f", adaptive dt = {p.dt:.3g} s"
+        bar["bar"].set_postfix_str(f"t = {p.time:.4g}/{p.end:.4g} s{dt}, coupling iterations {p.iterations}")
 
     return update, lambda: bar["bar"].close() if "bar" in bar else None
 

@@ -8,20 +8,29 @@
 >>> res.summary["status"], res.summary["steps"], len(res.times), sorted(res.probes)
 ('completed', 4, 5, ['p_base', 'p_mid', 'settlement'])
 
-A run loops over uniform steps. After every step it hands the step report to the topology
-controller (when ``topology.enabled``); at every output step it samples the probes and
-writes a VTU file; at every checkpoint step it pickles everything that evolves (component
+A run loops over uniform steps, or (``time.adaptive = true``) over error-controlled steps
+of :mod:`coupler.adaptive` that land exactly on the output times (``output.interval``,
+``output.figure_times``, the end). After every step it hands the step report to the
+topology controller (when ``topology.enabled``). An adaptive step that is rejected (time
+error above ``time.accuracy``, or a first nucleation crossed by a step larger than
+``time.event_dt``) is rolled back with the controller: the simulation object (a refinement
+makes a new one), its component states and acceleration history, and every attribute of
+the controller. At every output step it samples the probes and writes a VTU file; at
+every checkpoint step it pickles everything that evolves (component
 states, acceleration history, controller state, mesh and material, and the bookkeeping of
 the outputs) so that ``run(..., resume=True)`` continues exactly where the checkpoint was
-taken and reproduces the uninterrupted ``probes.csv``.
+taken and reproduces the uninterrupted ``probes.csv`` (the adaptive stepper's state is
+checkpointed too).
 """
 
 from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import importlib
 import importlib.metadata
+import math
 import platform
 import time as _time
 from collections.abc import Callable, Mapping
@@ -32,8 +41,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .adaptive import AdaptiveStepper, Verdict, reached, restore_simulation, save_simulation, stops_between
 from .api import Simulation
-from .build import Components, build_components, build_flow_params, build_mechanics_params, build_simulation
+from .build import (
+    Components,
+    build_adaptive_settings,
+    build_components,
+    build_flow_params,
+    build_mechanics_params,
+    build_simulation,
+)
 from .output import (
     ProbeSampler,
     load_pickle,
@@ -79,10 +96,13 @@ class Progress:
     """Handed to the ``progress`` callback after every step."""
 
     step: int
-    steps: int
+    #: number of steps of the run; None for adaptive steps (not known in advance)
+    steps: int | None
     time: float
     end: float
     iterations: int
+    #: size of the step just taken [s]
+    dt: float | None = None
 
 
 @dataclass(frozen=True)
@@ -244,6 +264,7 @@ class _Runner:
             _restore(self.sim, state)
             if self.controller is not None:
                 self.controller.set_state(state["topology"])
+        self.stepper = self._make_stepper(state)
         self._static_damage = state["damage"] if state else None
         self._sampler: ProbeSampler | None = None
         self._t0 = _time.perf_counter()
@@ -268,6 +289,12 @@ class _Runner:
         return self._result(summary)
 
     def _loop(self) -> None:
+        if self.stepper is not None:
+            self._loop_adaptive()
+        else:
+            self._loop_fixed()
+
+    def _loop_fixed(self) -> None:
         t = self.scene.time
         for k in range(self.book.step + 1, t.steps + 1):
             report = self.sim.step(t.dt)
@@ -280,7 +307,41 @@ class _Runner:
             if every and k % every == 0 and k < t.steps:
                 self._checkpoint()
             if self.progress is not None:
-                self.progress(Progress(k, t.steps, self.sim.time, t.end, int(report.iterations)))
+                self.progress(Progress(k, t.steps, self.sim.time, t.end, int(report.iterations), report.dt))
+
+    # -- adaptive steps -----------------------------------------------------------------
+    def _make_stepper(self, state: dict[str, Any] | None) -> AdaptiveStepper | None:
+        if not self.scene.time.adaptive:
+            return None
+        t = self.scene.time
+        stepper = AdaptiveStepper(self.sim, build_adaptive_settings(self.scene), min(t.dt, t.step_max),
+                                  driver=_RunDriver(self))
+        if state is not None and state.get("adaptive") is not None:
+            stepper.set_state(state["adaptive"])
+        return stepper
+
+    def _stops(self) -> list[float]:
+        """Output times the adaptive steps land on: multiples of output.interval, figure times, end."""
+        t, o = self.scene.time, self.scene.output
+        grid = () if o.interval is None else o.interval * np.arange(1, math.ceil(t.end / o.interval) + 1)
+        return stops_between(self.sim.time, t.end, [*grid, *o.figure_times])
+
+    def _loop_adaptive(self) -> None:
+        t, o, stepper = self.scene.time, self.scene.output, self.stepper
+        assert stepper is not None
+        for stop in self._stops():
+            while not reached(self.sim.time, stop):
+                report, verdict = stepper.step(stop)
+                k = self.book.step = self.book.step + 1
+                self.book.iterations.append(int(report.iterations))
+                self.book.events.extend(_plain(e, self.sim.time) for e in verdict.events)
+                done = reached(self.sim.time, t.end)
+                if reached(self.sim.time, stop) or (o.interval is None and k % o.every == 0):
+                    self._output(k)
+                if o.checkpoint_every and k % o.checkpoint_every == 0 and not done:
+                    self._checkpoint()
+                if self.progress is not None:
+                    self.progress(Progress(k, None, self.sim.time, t.end, int(report.iterations), report.dt))
 
     def _after_step(self, report: StepReport) -> None:
         if self.controller is None:
@@ -349,6 +410,7 @@ class _Runner:
             "mechanics": self.sim.mechanics.get_state(),
             "acceleration": acc,
             "topology": self.controller.get_state() if self.controller is not None else None,
+            "adaptive": self.stepper.get_state() if self.stepper is not None else None,
         })
 
     def _topology_summary(self) -> dict[str, Any]:
@@ -364,6 +426,24 @@ class _Runner:
             out["topology"] = c.summary()
         return out
 
+    def _adaptive_summary(self) -> dict[str, Any]:
+        if self.stepper is None:
+            return {"solves": self.book.step, "coupling_iterations_all": int(sum(self.book.iterations))}
+        log = self.stepper.log
+        dts = [dt for _, dt, _ in log.accepted]
+        return {
+            "solves": log.solves, "coupling_iterations_all": log.iterations,
+            "adaptive": {
+                "accepted": len(log.accepted),
+                "rejected_error": sum(r[3] == "error" for r in log.rejected),
+                "rejected_event": sum(r[3] == "event" for r in log.rejected),
+                "dt_min_s": min(dts, default=None), "dt_max_s": max(dts, default=None),
+                "step_times_s": [t for t, _, _ in log.accepted], "step_sizes_s": dts,
+                "step_errors": [e for _, _, e in log.accepted],
+                "settings": dataclasses.asdict(self.stepper.s),
+            },
+        }
+
     def _write_summary(self, status: str, error: str | None) -> dict[str, Any]:
         summary = {
             "status": status,
@@ -374,6 +454,7 @@ class _Runner:
             "steps": self.book.step,
             "time_s": float(self.sim.time),
             "coupling_iterations": list(self.book.iterations),
+            **self._adaptive_summary(),
             **self._topology_summary(),
             "output_times_s": [row[0] for row in self.book.probe_rows],
             "events": len(self.book.events),
@@ -410,6 +491,58 @@ class _Runner:
         return Result(out=self.out, summary=summary, times=rows[:, 0],
                       probes={n: rows[:, i + 1] for i, n in enumerate(names)},
                       resumed_from_step=self.resumed_from)
+
+
+class _RunDriver:
+    """The runner's side of :class:`coupler.adaptive.Driver`: rollback includes the controller.
+
+    A rollback point holds the simulation object, its :func:`save_simulation` point and a
+    deep copy of every attribute of the controller except the simulation it points to. The
+    controller's own get/set state is not enough here: a refinement inside the rejected step
+    replaced its simulation and re-indexed per-cell data (the in-situ stress) to the new mesh.
+    """
+
+    def __init__(self, runner: _Runner) -> None:
+        self.runner = runner
+
+    @property
+    def sim(self) -> Simulation:
+        return self.runner.sim
+
+    def save(self) -> dict[str, Any]:
+        sim, ctl = self.runner.sim, self.runner.controller
+        return {"sim": sim, "point": save_simulation(sim),
+                "controller": None if ctl is None else copy.deepcopy(vars(ctl), {id(sim): sim})}
+
+    def restore(self, point: dict[str, Any]) -> None:
+        sim = point["sim"]
+        restore_simulation(sim, point["point"])
+        self.runner.sim = sim
+        ctl = self.runner.controller
+        if ctl is not None:
+            vars(ctl).clear()
+            vars(ctl).update(copy.deepcopy(point["controller"], {id(sim): sim}))
+
+    def after_step(self, report: StepReport) -> Verdict:
+        ctl = self.runner.controller
+        if ctl is None:
+            return Verdict()
+        first = getattr(ctl, "critical_pressure", None) is None
+        events = tuple(ctl.after_step(self.runner.sim, report) or ())
+        self.runner._follow_controller()
+        first = first and getattr(ctl, "critical_pressure", None) is not None
+        ev = self.runner.stepper.s.event_step if self.runner.stepper is not None else report.dt
+        if not (first and report.dt > ev * (1 + 1e-9)):
+            return Verdict(events=events)
+        # the first nucleation was crossed by a large step: land half an event step before the
+        # onset the controller located inside the step, then cross it with event_dt
+        t0 = report.time - report.dt
+        t_c = float(getattr(ctl, "nucleation_time", None) or report.time)
+        lead = t_c - t0 - 0.5 * ev
+        retry = lead if lead > 0.5 * ev else ev
+        if retry > 0.9 * report.dt:  # onset not located inside the step: shrink it
+            retry = self.runner.stepper.s.event_shrink * report.dt if self.runner.stepper is not None else ev
+        return Verdict(events=events, retry_dt=retry, cap_dt=ev, cap_window=(t_c - 0.5 * ev, t_c + 2 * ev))
 
 
 def _opt_float(x: Any) -> float | None:

@@ -797,16 +797,65 @@ class Schedule:
     cap: float = param(Quantity("Pa", allow_inf=True), math.inf, "[Pa]")
 
 
+_ADAPTIVE_DEFAULTS = {"accuracy": 1e-3, "coupling_fraction": 0.1}
+
+
 @dataclass(frozen=True, kw_only=True)
 class Time:
-    """Uniform steps dt = end / steps from t = 0."""
+    """Uniform steps dt = end / steps from t = 0, or error-controlled steps (``adaptive``).
+
+    With ``adaptive = true`` the backward-Euler error estimate of :mod:`coupler.adaptive`
+    chooses the steps: ``accuracy`` is the accepted local error per step relative to
+    ``pressure_scale`` and sets both the step-size control and the coupling tolerance
+    (``coupling_fraction`` × the predicted local error, never below ``coupling.rel_tol``);
+    ``end / steps`` is the first step, ``dt_min``/``dt_max`` bound the steps and a topology
+    event is crossed by a step of ``event_dt``.
+    """
 
     end: float = param(Quantity("s", gt=0), doc="end time [s]")
-    steps: int = param(Integer(ge=1, le=10_000_000), doc="number of time steps")
+    steps: int = param(Integer(ge=1, le=10_000_000), doc="number of time steps (adaptive: end/steps is the first)")
+    adaptive: bool = param(Boolean(), False, "error-controlled steps instead of uniform ones")
+    accuracy: float = param(Number(gt=0, lt=0.5), _ADAPTIVE_DEFAULTS["accuracy"],
+                            "accepted local time error per step, relative to pressure_scale [-]")
+    dt_min: float | None = param(Quantity("s", gt=0), None, "smallest step [s]; default 1e-6·end")
+    dt_max: float | None = param(Quantity("s", gt=0), None, "largest step [s]; default end")
+    event_dt: float | None = param(Quantity("s", gt=0), None,
+                                   "step across a nucleation event [s]; default accuracy·pressure_scale/|rate|")
+    pressure_scale: float | None = param(Quantity("Pa", gt=0), None,
+                                         "p_ref of the relative error [Pa]; default |p̄(end)|, else max |p| "
+                                         "after the first step")
+    coupling_fraction: float = param(Number(gt=0, le=1), _ADAPTIVE_DEFAULTS["coupling_fraction"],
+                                     "coupling rel_tol = this × the predicted local time error [-]")
 
     @property
     def dt(self) -> float:
         return self.end / self.steps
+
+    @property
+    def step_min(self) -> float:
+        """dt_min or its default 1e-6·end [s]."""
+        return self.dt_min if self.dt_min is not None else 1e-6 * self.end
+
+    @property
+    def step_max(self) -> float:
+        """dt_max or its default end [s]."""
+        return self.dt_max if self.dt_max is not None else self.end
+
+    def check(self, path: str, issues: _Issues) -> None:
+        if not self.adaptive:
+            for k in ("dt_min", "dt_max", "event_dt", "pressure_scale", *_ADAPTIVE_DEFAULTS):
+                v = getattr(self, k)
+                if v != _ADAPTIVE_DEFAULTS.get(k):
+                    issues.add(_join(path, k), v, f"has no effect unless {_join(path, 'adaptive')} = true")
+            return
+        lo, hi = self.step_min, self.step_max
+        if not lo < self.end:
+            issues.add(_join(path, "dt_min"), lo, f"out of range: must be < {_join(path, 'end')} = {self.end:g} s")
+        if not lo <= hi:
+            issues.add(_join(path, "dt_max"), hi, f"out of range: must be >= {_join(path, 'dt_min')} = {lo:g} s")
+        if self.event_dt is not None and not lo <= self.event_dt <= hi:
+            issues.add(_join(path, "event_dt"), self.event_dt,
+                       f"out of range: must be in [dt_min, dt_max] = [{lo:g}, {hi:g}] s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -933,6 +982,8 @@ class Output:
     vtu: bool = param(Boolean(), True, "write the VTU series and fields.pvd")
     figures: bool = param(Boolean(), True, "write figures/*.png at the end (maps need vtu = true)")
     figure_times: tuple[float, ...] = param(QuantityList(Quantity("s", ge=0)), (), "map times [s]; default: end")
+    interval: float | None = param(Quantity("s", gt=0), None,
+                                   "adaptive steps only: output at every multiple of this [s], landed exactly")
     probes: tuple[Probe, ...] = param(Named(Probe), ())
 
 
@@ -1012,6 +1063,9 @@ class Scene:
                 issues.add(f"output.probes.{p.name}.at", list(p.at), "must lie inside the domain")
 
     def _check_consistency(self, issues: _Issues) -> None:
+        if self.output.interval is not None and not self.time.adaptive:
+            issues.add("output.interval", self.output.interval,
+                       "needs time.adaptive = true (uniform steps use output.every)")
         if self.topology.enabled and self.fault is None and self.topology.delta is None:
             issues.add("topology.delta", _ABSENT, "topology.enabled needs a [fault] section or topology.delta (δ)")
         if self.coupling.scheme == "undrained" and math.isinf(self.material.biot_modulus):

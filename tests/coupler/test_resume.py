@@ -214,3 +214,39 @@ def test_missing_fmus_fail_the_run_with_the_export_command(tmp_path: Path) -> No
     # a RuntimeError: the CLI turns it into exit code 1 with this message
     with pytest.raises(FmuError, match=r"missing .*mechanics\.fmu.*tdfrac export-fmu"):
         run(load_scene(TERZAGHI, ["time.steps=2", *QUIET]), tmp_path, fmu_dir=tmp_path / "fmus")
+
+
+# -- adaptive steps ------------------------------------------------------------------------------
+ADAPTIVE = ["time.adaptive=true", "time.accuracy=1e-3", "time.steps=200", "output.checkpoint_every=4",
+            "output.interval=25 s", *QUIET]
+
+
+@pytest.mark.parametrize("topology", [False, True], ids=["terzaghi", "terzaghi-fake-topology"])
+def test_killed_and_resumed_adaptive_run_is_byte_identical(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           topology: bool) -> None:
+    over = list(ADAPTIVE)
+    if topology:
+        _fake_topology(monkeypatch, build_controller=FakeController)
+        over = [o for o in TOPOLOGY if not o.startswith(("time.steps", "output.checkpoint"))] + over
+    scene = load_scene(TERZAGHI, over)
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    res = run(scene, full)
+    k = res.summary["steps"]
+    assert k >= 10
+    assert res.summary["adaptive"]["accepted"] == k
+    assert res.summary["adaptive"]["rejected_error"] > 0  # rollbacks happened before the kill
+    # output at every multiple of output.interval, the figure times (10, 50, 250 s) and the end, landed exactly
+    end = scene.time.end
+    expected = sorted({0.0, end, *(t for t in (10.0, 50.0, 250.0, *(25.0 * np.arange(11))) if t <= end)})
+    np.testing.assert_allclose(res.times, expected, rtol=1e-12)
+    with pytest.raises(KeyboardInterrupt):
+        run(scene, killed, progress=_kill_after(k - 2))
+    resumed = run(scene, killed, resume=True)
+    assert resumed.resumed_from_step == (k - 2) // 4 * 4
+    _same_outputs(full, killed)
+    a, b = (json.loads((d / "summary.json").read_text())["adaptive"] for d in (full, killed))
+    assert a["step_sizes_s"] == b["step_sizes_s"]  # the same steps, bit for bit
+    assert a["rejected_error"] == b["rejected_error"]
+    if topology:
+        assert resumed.summary["critical_pressure_Pa"] == 1.5e6
+        assert a["rejected_event"] >= 1  # the fake nucleation was crossed by too large a step and retaken

@@ -176,6 +176,49 @@ def test_cross_checks_name_the_key_path(overrides: list, path: str, fragment: st
     assert any(i.path == path and fragment in i.message for i in err.issues), str(err)
 
 
+ADAPTIVE = "time.adaptive=true"
+
+
+@pytest.mark.parametrize(("overrides", "path", "value", "fragment"), [
+    ([ADAPTIVE, "time.accuracy=2"], "time.accuracy", 2, "out of range: must be < 0.5"),
+    ([ADAPTIVE, "time.accuracy=0"], "time.accuracy", 0, "out of range: must be > 0"),
+    ([ADAPTIVE, "time.accuracy='x'"], "time.accuracy", "x", "cannot read a quantity"),
+    ([ADAPTIVE, "time.dt_min=-1"], "time.dt_min", -1, "must be > 0 s"),
+    ([ADAPTIVE, "time.dt_min=300 s"], "time.dt_min", 300.0, "must be < time.end = 250 s"),
+    ([ADAPTIVE, "time.dt_min=10 s", "time.dt_max=1 s"], "time.dt_max", 1.0, "must be >= time.dt_min = 10 s"),
+    ([ADAPTIVE, "time.dt_max=10 s", "time.event_dt=20 s"], "time.event_dt", 20.0, "in [dt_min, dt_max]"),
+    ([ADAPTIVE, "time.coupling_fraction=1.5"], "time.coupling_fraction", 1.5, "must be <= 1"),
+    ([ADAPTIVE, "time.pressure_scale=0 Pa"], "time.pressure_scale", "0 Pa", "must be > 0 Pa"),
+    (["time.accuracy=1e-4"], "time.accuracy", 1e-4, "no effect unless time.adaptive = true"),
+    (["time.dt_max=1 s"], "time.dt_max", 1.0, "no effect unless time.adaptive = true"),
+    (["output.interval=10 s"], "output.interval", 10.0, "needs time.adaptive = true"),
+    ([ADAPTIVE, "time.adaptve=true"], "time.adaptve", True, "did you mean 'time.adaptive'"),
+], ids=lambda x: x if isinstance(x, str) else None)
+def test_bad_adaptive_keys_name_key_value_and_range(overrides: list, path: str, value: object, fragment: str) -> None:
+    err = _error(TERZAGHI, overrides)
+    hit = [i for i in err.issues if i.path == path]
+    assert hit, str(err)
+    assert fragment in hit[0].message, str(err)
+    assert hit[0].value == value
+
+
+def test_adaptive_keys_are_read_in_si_and_the_accuracy_sets_the_controls() -> None:
+    from coupler.build import build_adaptive_settings
+
+    scene = load_scene(TERZAGHI, [ADAPTIVE, "time.accuracy='1e-3'", "time.dt_min=1 ms", "time.dt_max=1 min"])
+    a = build_adaptive_settings(scene)
+    assert (a.accuracy, a.dt_min, a.dt_max) == (1e-3, 1e-3, 60.0)
+    assert a.coupling_fraction == 0.1
+    assert a.coupling_floor == scene.coupling.rel_tol
+    assert a.p_ref is None  # no schedule: the largest |p| after the first step
+    assert scene_from_dict(scene_to_dict(scene)) == scene
+    ramp = load_scene(SCENES_DIR / "insitu_uniaxial.toml", [ADAPTIVE, "time.accuracy=1e-2"])
+    b = build_adaptive_settings(ramp)
+    # p_ref = |p̄(end)| = the 8 MPa cap; event_dt: the ramp (2/3 MPa/h) moves p̄ by accuracy·p_ref
+    assert b.p_ref == 8e6
+    assert b.event_dt == pytest.approx(1e-2 * 8e6 / (0.6666667e6 / 3600), rel=1e-12)
+
+
 # -- overrides ---------------------------------------------------------------------------------
 def test_set_overrides_merge_before_validation() -> None:
     base = load_scene(TERZAGHI)
