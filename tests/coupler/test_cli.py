@@ -280,3 +280,22 @@ def test_progress_bar_only_on_a_terminal(monkeypatch: pytest.MonkeyPatch, tmp_pa
     assert "6/6" in text
     assert "t = 250/250 s" in text
     assert "coupling iterations" in text
+
+
+def test_adaptive_run_through_the_cli_shows_its_steps(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.delenv("TDFRAC_NO_PROGRESS", raising=False)
+    tty = _FakeTTY()
+    monkeypatch.setattr(sys, "stderr", tty)
+    argv = ["run", str(TERZAGHI), "--out", str(tmp_path), *FAST, "--set", "time.adaptive=true",
+            "--set", "time.accuracy=1e-2", "--set", "output.vtu=false"]
+    assert main(argv) == 0
+    text = tty.getvalue()
+    assert "adaptive dt = " in text
+    assert "t = 250/250 s" in text
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["steps"] == s["adaptive"]["accepted"] == len(s["coupling_iterations"])
+    assert s["solves"] >= s["steps"]
+    code, _, err = _run_main(["run", str(TERZAGHI), "--out", str(tmp_path / "bad"), "--set", "time.adaptive=true",
+                              "--set", "time.dt_min=1 h"])
+    assert code == 2
+    assert "time.dt_min: out of range: must be < time.end = 250 s (got 3600.0)" in err
