@@ -161,6 +161,7 @@ def test_scene_adaptive_terzaghi_meets_its_target_with_fewer_steps(tmp_path: Pat
     assert res.summary["time_s"] == pytest.approx(times[-1])
 
 
+@pytest.mark.slow
 def test_adaptive_topology_finds_the_critical_pressure_with_steps_refined_around_it(tmp_path: Path) -> None:
     """The Griffith scene (p_c ≈ 19.15 s into the 0.05 MPa/s ramp), adaptive against its fixed 1 s steps."""
     base = ["output.figures=false", "output.vtu=false", "time.end=19.25 s", "time.steps=20"]
