@@ -341,9 +341,9 @@ def build_adaptive_settings(scene: Scene) -> AdaptiveSettings:
     p_ref = t.pressure_scale if t.pressure_scale is not None else (abs(sched(t.end)) or None)
     event_dt = t.event_dt
     if event_dt is None and p_ref is not None and sched.rate != 0:
-        event_dt = float(np.clip(t.accuracy * p_ref / abs(sched.rate), t.step_min, t.step_max))
-    return AdaptiveSettings(accuracy=t.accuracy, p_ref=p_ref, dt_min=t.step_min, dt_max=t.step_max,
-                            coupling_fraction=t.coupling_fraction, coupling_floor=scene.coupling.rel_tol,
+        event_dt = float(np.clip(t.target * p_ref / abs(sched.rate), t.step_min, t.step_max))
+    return AdaptiveSettings(accuracy=t.target, p_ref=p_ref, dt_min=t.step_min, dt_max=t.step_max,
+                            coupling_fraction=t.fraction, coupling_floor=scene.coupling.rel_tol,
                             event_dt=event_dt)
 
 

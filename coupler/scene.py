@@ -798,6 +798,7 @@ class Schedule:
 
 
 _ADAPTIVE_DEFAULTS = {"accuracy": 1e-3, "coupling_fraction": 0.1}
+_ADAPTIVE_KEYS = ("accuracy", "dt_min", "dt_max", "event_dt", "pressure_scale", "coupling_fraction")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -814,9 +815,12 @@ class Time:
 
     end: float = param(Quantity("s", gt=0), doc="end time [s]")
     steps: int = param(Integer(ge=1, le=10_000_000), doc="number of time steps (adaptive: end/steps is the first)")
-    adaptive: bool = param(Boolean(), False, "error-controlled steps instead of uniform ones")
-    accuracy: float = param(Number(gt=0, lt=0.5), _ADAPTIVE_DEFAULTS["accuracy"],
-                            "accepted local time error per step, relative to pressure_scale [-]")
+    # the adaptive keys default to None so that the resolved scene of a uniform run (summary.json,
+    # checkpoints of earlier versions) is unchanged; the properties below give the defaults
+    adaptive: bool | None = param(Boolean(), None, "error-controlled steps instead of uniform ones (default false)")
+    accuracy: float | None = param(Number(gt=0, lt=0.5), None,
+                                   "accepted local time error per step, relative to pressure_scale [-]; "
+                                   "default 1e-3")
     dt_min: float | None = param(Quantity("s", gt=0), None, "smallest step [s]; default 1e-6·end")
     dt_max: float | None = param(Quantity("s", gt=0), None, "largest step [s]; default end")
     event_dt: float | None = param(Quantity("s", gt=0), None,
@@ -824,12 +828,23 @@ class Time:
     pressure_scale: float | None = param(Quantity("Pa", gt=0), None,
                                          "p_ref of the relative error [Pa]; default |p̄(end)|, else max |p| "
                                          "after the first step")
-    coupling_fraction: float = param(Number(gt=0, le=1), _ADAPTIVE_DEFAULTS["coupling_fraction"],
-                                     "coupling rel_tol = this × the predicted local time error [-]")
+    coupling_fraction: float | None = param(Number(gt=0, le=1), None,
+                                            "coupling rel_tol = this × the predicted local time error [-]; "
+                                            "default 0.1")
 
     @property
     def dt(self) -> float:
         return self.end / self.steps
+
+    @property
+    def target(self) -> float:
+        """accuracy or its default 1e-3 [-]."""
+        return self.accuracy if self.accuracy is not None else _ADAPTIVE_DEFAULTS["accuracy"]
+
+    @property
+    def fraction(self) -> float:
+        """coupling_fraction or its default 0.1 [-]."""
+        return self.coupling_fraction if self.coupling_fraction is not None else _ADAPTIVE_DEFAULTS["coupling_fraction"]
 
     @property
     def step_min(self) -> float:
@@ -843,9 +858,9 @@ class Time:
 
     def check(self, path: str, issues: _Issues) -> None:
         if not self.adaptive:
-            for k in ("dt_min", "dt_max", "event_dt", "pressure_scale", *_ADAPTIVE_DEFAULTS):
+            for k in _ADAPTIVE_KEYS:
                 v = getattr(self, k)
-                if v != _ADAPTIVE_DEFAULTS.get(k):
+                if v is not None:
                     issues.add(_join(path, k), v, f"has no effect unless {_join(path, 'adaptive')} = true")
             return
         lo, hi = self.step_min, self.step_max
