@@ -268,8 +268,63 @@ def render(data: dict, path: Path) -> None:
     for p in TOPOLOGY:
         if any(r["problem"] == p for r in rows):
             parts.append(f"### {p}\n\n{topology_table(rows, p)}\n")
-    parts.append(data.get("reading", DOC_READING))
+    parts.append(reading(rows))
     path.write_text("\n".join(parts))
+
+
+def _fixed_cost_at(rows: list[dict], problem: str, err: float, key: str) -> float:
+    """``key`` (cpu_s, coupling_iterations) of a fixed run with error ``err``, log-log interpolated."""
+    fixed = sorted((r["max_error"], r[key]) for r in rows
+                   if r["problem"] == problem and r["setting"].startswith("fixed"))
+    es, cs = np.log([f[0] for f in fixed]), np.log([f[1] for f in fixed])
+    if np.log(err) < es[0]:  # more accurate than every fixed run: cost ∝ 1/error beyond the finest
+        return float(np.exp(cs[0] + es[0] - np.log(err)))
+    return float(np.exp(np.interp(np.log(err), es, cs)))
+
+
+def consolidation_reading(rows: list[dict], problem: str) -> list[str]:
+    out = []
+    for r in rows:
+        if r["problem"] != problem or not r["setting"].startswith("adaptive"):
+            continue
+        n_eq = r["steps_at_equal_error"]
+        finest = min(x["max_error"] for x in rows if x["problem"] == problem and x["setting"].startswith("fixed"))
+        beyond = " (extrapolated past the finest fixed run at error ∝ 1/N: a lower bound if a mesh error floor is near)"
+        cpu_eq = _fixed_cost_at(rows, problem, r["max_error"], "cpu_s")
+        it_eq = _fixed_cost_at(rows, problem, r["max_error"], "coupling_iterations")
+        out.append(f"* {problem}, accuracy {r['setting'].split()[-1]}: error {100 * r['max_error']:.2g} % of p0 with "
+                   f"{r['solves']} solves and {r['coupling_iterations']} coupling iterations; uniform steps need "
+                   f"≈ {n_eq:.0f} steps ({n_eq / r['solves']:.1f}× the solves), ≈ {it_eq:.0f} iterations "
+                   f"({it_eq / r['coupling_iterations']:.1f}×) and ≈ {cpu_eq:.2g} s CPU "
+                   f"({cpu_eq / r['cpu_s']:.1f}× the {r['cpu_s']:.2g} s) for the same error"
+                   f"{beyond if r['max_error'] < finest else ''}.")
+    return out
+
+
+def topology_reading(rows: list[dict], problem: str) -> list[str]:
+    mine = [r for r in rows if r["problem"] == problem]
+    ref = next((r for r in mine if r["setting"] == "fixed paper Δt/4"), None)
+    out = []
+    for r in mine:
+        if ref is None or r is ref or r["critical_pressure_Pa"] is None or ref["critical_pressure_Pa"] is None:
+            continue
+        dpc = r["critical_pressure_Pa"] / ref["critical_pressure_Pa"] - 1
+        da = r["damaged_area_m2"] / ref["damaged_area_m2"] - 1
+        label = r["setting"] if r["setting"].startswith("adaptive") else "fixed paper Δt"
+        out.append(f"* {problem}, {label}: p_c {100 * dpc:+.2g} % and damaged area {100 * da:+.2g} % from the "
+                   f"Δt/4 run, with {r['solves']} solves against {ref['solves']} and {r['cpu_s']:.3g} s CPU against "
+                   f"{ref['cpu_s']:.3g} s.")
+    return out
+
+
+def reading(rows: list[dict]) -> str:
+    lines = ["## Reading", "", "Computed from the tables above by the script:", ""]
+    for p in ("terzaghi", "mandel"):
+        lines += consolidation_reading(rows, p)
+    lines.append("")
+    for p in TOPOLOGY:
+        lines += topology_reading(rows, p)
+    return "\n".join(lines) + "\n" + DOC_READING
 
 
 DOC_HEAD = """# Adaptive time stepping: what it gains
@@ -320,11 +375,35 @@ and 19.3 s of the Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δ
 dependence of D_T on the load, so the fixed p_c is already much better than r·Δt. The §6.2
 stratified cases are left out: they nucleate at 0.73 h and then cost 100–900 s per step
 (docs/paper-reproduction.md), more than this benchmark's budget on the shared machine.
+The fault is the stadium of `fault.shape` for the mesh, the damaged band and the
+controller alike (one definition since this change; before it the runner's initial damage
+was the rectangle, which is what docs/paper-reproduction.md's p_c values were computed with).
+The reference for "equal p_c and damage" is the fixed run with a quarter of the paper's step.
 """
 
-DOC_READING = """## Reading
+DOC_READING = """
+What to pick:
 
-(filled in by hand from the tables above when the script was last run)
+* **Consolidation, diffusion-dominated runs** (no topology): `adaptive = true` pays at
+  every accuracy (bullets above), because the solution's time scale changes over the run
+  (fast early transients, slow late decay) and uniform steps must be as small as the
+  earliest ones. `accuracy` is a *local* target: on Terzaghi, 1e-2, 1e-3 and 1e-4 give
+  global errors of about 2.5 %, 1 % and 0.3 % of p0 (the tables). The coupling tolerance
+  follows the accuracy, so the split also iterates fewer times per step than at the fixed
+  1e-10 (iterations per solve in the tables); where the mesh error dominates (Mandel on the
+  shipped 2 m mesh, ≈ 1.3 %), accuracies tighter than 1e-3 buy almost nothing.
+* **Topology scenes**: the cost is in the nucleations (one mechanics re-solve each, and the
+  refinements), not in the steps, and the controller already locates p_c inside a step, so
+  the fixed paper steps give p_c within a fraction of a per cent. Adaptive steps pay before
+  the first nucleation (few, growing steps while nothing changes) and resolve the onset with
+  `event_dt`, but a step that crosses the first nucleation is computed twice (once to find
+  the onset, once after the rollback), and after every event the steps stay at `event_dt`
+  while the crack grows, so during propagation they cost more solves than the paper's
+  432 s. Pick `adaptive = true` with `accuracy = 1e-2` (event_dt = 432 s on the §6.1
+  ramp, the paper's step) to get the cheap approach to nucleation; raise `time.event_dt`
+  for long propagation phases; keep fixed steps when the run is mostly propagation.
+* The Griffith scene (41 k cells, 1–10 nucleations per step) is the extreme case: nearly
+  all of its cost is the nucleation step, so the adaptive run costs more CPU at equal p_c.
 """
 
 
