@@ -178,7 +178,7 @@ TOPOLOGY = {
 }
 
 
-def topology(name: str, tmp: Path, save=None) -> list[dict]:
+def topology(name: str, tmp: Path, save=None, only: str | None = None) -> list[dict]:
     spec = TOPOLOGY[name]
     horizon, dt = spec["horizon"], spec["dt"]
     base = [*QUIET, "output.vtu=false", f"time.end={horizon!r}"]
@@ -188,6 +188,8 @@ def topology(name: str, tmp: Path, save=None) -> list[dict]:
     settings += [(f"adaptive {acc}", ["time.adaptive=true", f"time.accuracy={acc}", first]) for acc in TOPO_ACCURACIES]
     rows = []
     for label, over in settings:
+        if only is not None and not label.startswith(only):
+            continue
         scene = load_scene(SCENES / f"{name}.toml", [*base, *over])
         out = tmp / f"{name}_{len(rows)}"
         s, wall, cpu = _timed_run(scene, out, 1)
@@ -412,6 +414,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--only", choices=("consolidation", "topology"), default=None)
     ap.add_argument("--topology", nargs="*", default=list(TOPOLOGY), help="topology scenes to run")
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--settings", choices=("fixed", "adaptive"), default=None,
+                    help="topology scenes: run only the fixed or only the adaptive settings")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
     ap.add_argument("--merge", type=Path, nargs="*", default=[],
                     help="adaptivity.json files of separate runs (e.g. --only topology elsewhere) to merge in")
@@ -420,8 +424,8 @@ def main(argv: list[str] | None = None) -> None:
     data = json.loads(jpath.read_text()) if jpath.exists() else {"rows": []}
     def save(rows: list[dict]) -> None:
         """Merge finished rows (per problem) and rewrite the JSON, CSV and Markdown."""
-        done = {r["problem"] for r in rows}
-        data["rows"] = [r for r in data["rows"] if r["problem"] not in done] + rows
+        done = {(r["problem"], r["setting"]) for r in rows}
+        data["rows"] = [r for r in data["rows"] if (r["problem"], r["setting"]) not in done] + rows
         order = ["terzaghi", "mandel", *TOPOLOGY]
         data["rows"].sort(key=lambda r: order.index(r["problem"]))
         data["machine"] = machine()
@@ -431,8 +435,7 @@ def main(argv: list[str] | None = None) -> None:
 
     for other in args.merge:
         rows = json.loads(other.read_text())["rows"]
-        for p in dict.fromkeys(r["problem"] for r in rows):
-            save([r for r in rows if r["problem"] == p])
+        save(rows)
     if args.merge:
         return
     with tempfile.TemporaryDirectory() as tmpdir:
@@ -443,7 +446,7 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"{prob['name']} done", flush=True)
         if args.only in (None, "topology"):
             for name in args.topology:
-                topology(name, tmp, save)
+                topology(name, tmp, save, args.settings)
 
 
 if __name__ == "__main__":

@@ -14,8 +14,10 @@ estimates the local error relative to a pressure scale ``p_ref``. A step is acce
 (exponent ½ for a local error of order 2). A rejected step is rolled back through the
 driver (the components' get/set state, and the topology controller in the scene runner)
 and retried smaller. Steps shrink after topology events (to no less than ``event_dt``) and
-grow where nothing changes; a driver may also reject a step that crossed an event so that
-the event is crossed by a step of ``event_dt`` (:class:`Verdict`).
+grow where nothing changes (after an event the next step is max(event_dt, event_shrink·Δt),
+so while every step has an event the steps are ``event_dt``); a driver may also reject a
+step that crossed an event so that the event is crossed by a step of ``event_dt``
+(:class:`Verdict`).
 
 The coupling needs no more accuracy than the time discretisation delivers. Every step is
 coupled to
@@ -228,9 +230,13 @@ class AdaptiveStepper:
 
     # -- control ----------------------------------------------------------------------------
     def notify_event(self) -> None:
-        """A topology event happened: take the next step smaller (not below ``event_dt``)."""
+        """A topology event happened: the next step is ``max(event_dt, event_shrink·Δt)``.
+
+        A large step shrinks; a step below ``event_dt`` (cut by the error control as the
+        crack filled) comes back to it, so steps with an event in each are ``event_dt``.
+        """
         st, s = self.state, self.s
-        st.dt = min(st.dt, max(s.event_step, st.dt * s.event_shrink))
+        st.dt = min(s.dt_max, max(s.event_step, st.dt * s.event_shrink))
         st.prev = None  # the solution is not smooth across the event
         st.last = None
 
