@@ -253,7 +253,8 @@ def topology_table(rows: list[dict], problem: str) -> str:
             continue
         pc = None if r["critical_pressure_Pa"] is None else r["critical_pressure_Pa"] / 1e6
         dts = "—" if r["dt_min_s"] is None else f"{r['dt_min_s']:.3g} / {r['dt_max_s']:.3g}"
-        label = f"fixed Δt = {r['horizon_s'] / r['steps']:.4g} s" if r["setting"].startswith("fixed") else r["setting"]
+        label = (f"fixed Δt = {r['horizon_s'] / r['steps']:.4g} s" if r["setting"].startswith("fixed")
+                 else f"{r['setting']} (event_dt = {_fmt(r.get('event_dt_s'))} s)")
         lines.append(f"| {label} | {r['steps']} | {r['solves']} ({r['rejected']}) | {dts} | "
                      f"{_fmt(r['wall_s'])} | {_fmt(r['cpu_s'])} | {_fmt(pc, 5)} | {_fmt(r['damaged_area_m2'], 4)} | "
                      f"{r['events']} |")
@@ -373,7 +374,8 @@ TOPO_HEAD = """## Topology scenes: critical pressure and damage
 The full 200-step runs are being sped up separately, so these use a horizon that covers the
 first nucleation and early propagation: 1.8 h of the seed's §6.1 examples (p_c at ≈ 1.5 h)
 and 19.3 s of the Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δt = 24 h/200 =
-432 s (Griffith: 1 s); the controller locates p_c *inside* a step from the quadratic
+432 s (Griffith: 1 s). The adaptive runs' pressure scale is |p̄(horizon)| (the ramp has not
+reached its 8 MPa cap), which sets their event_dt; the controller locates p_c *inside* a step from the quadratic
 dependence of D_T on the load, so the fixed p_c is already much better than r·Δt. The §6.2
 stratified cases are left out: they nucleate at 0.73 h and then cost 100–900 s per step
 (docs/paper-reproduction.md), more than this benchmark's budget on the shared machine.
@@ -394,18 +396,21 @@ What to pick:
   follows the accuracy, so the split also iterates fewer times per step than at the fixed
   1e-10 (iterations per solve in the tables); where the mesh error dominates (Mandel on the
   shipped 2 m mesh, ≈ 1.3 %), accuracies tighter than 1e-3 buy almost nothing.
-* **Topology scenes**: the cost is in the nucleations (one mechanics re-solve each, and the
-  refinements), not in the steps, and the controller already locates p_c inside a step, so
-  the fixed paper steps give p_c within a fraction of a per cent. Adaptive steps pay before
-  the first nucleation (few, growing steps while nothing changes) and resolve the onset with
-  `event_dt`, but a step that crosses the first nucleation is computed twice (once to find
-  the onset, once after the rollback), and after every event the steps stay at `event_dt`
-  while the crack grows, so during propagation they cost more solves than the paper's
-  432 s. Pick `adaptive = true` with `accuracy = 1e-2` (event_dt = 432 s on the §6.1
-  ramp, the paper's step) to get the cheap approach to nucleation; raise `time.event_dt`
-  for long propagation phases; keep fixed steps when the run is mostly propagation.
-* The Griffith scene (41 k cells, 1–10 nucleations per step) is the extreme case: nearly
-  all of its cost is the nucleation step, so the adaptive run costs more CPU at equal p_c.
+* **Topology scenes** (bullets above): the controller locates p_c *inside* a step, so
+  p_c hardly depends on the steps — the paper's 432 s already gives it to a fraction of a
+  per cent of the Δt/4 run — while the damaged area at the horizon does (the crack grows
+  between steps, and the pressure that drives it diffuses into the crack over time). The
+  cost is in the nucleations (a mechanics re-solve each) and the refinements, not in the
+  coupled solves, so fewer solves do not mean less CPU here: a step that crosses the first
+  nucleation is computed twice (once to locate the onset, then again after the rollback),
+  and a rejected propagation step repeats its nucleations. What to pick: for p_c alone,
+  fixed paper steps; for damage during early propagation, either fixed steps of a quarter
+  of the paper's, or `adaptive = true` at `accuracy = 1e-2`, which takes fewer solves
+  than Δt/4 for a p_c and damage as close, but (in this implementation) more CPU. The
+  lever for a real gain is a controller query "would this state nucleate?" that does not
+  nucleate, so that the onset can be found without the discarded nucleation pass.
+* The Griffith scene (41 k cells) is the extreme case: nearly all of its cost is the
+  nucleation step and its refinement, so adaptive steps cost more CPU at equal p_c.
 """
 
 
