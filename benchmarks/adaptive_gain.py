@@ -357,7 +357,8 @@ nucleation (the time in which the ramp moves p̄ by accuracy·p_ref, the p_c res
 accuracy asks for). A step that crosses the first nucleation with Δt > event_dt is rolled back
 with the topology controller and retaken so that it ends half an event step before the
 onset the controller located inside the step; the onset is then crossed by event_dt; after
-every event the next step shrinks by 4 (not below event_dt) and the error estimate restarts.
+every event the next step is max(event_dt, Δt/4) and the error estimate restarts, so steps
+that each have an event (propagation) are event_dt.
 
 ## Consolidation against the exact solutions
 
@@ -397,20 +398,25 @@ What to pick:
   1e-10 (iterations per solve in the tables); where the mesh error dominates (Mandel on the
   shipped 2 m mesh, ≈ 1.3 %), accuracies tighter than 1e-3 buy almost nothing.
 * **Topology scenes** (bullets above): the controller locates p_c *inside* a step, so
-  p_c hardly depends on the steps — the paper's 432 s already gives it to a fraction of a
-  per cent of the Δt/4 run — while the damaged area at the horizon does (the crack grows
-  between steps, and the pressure that drives it diffuses into the crack over time). The
-  cost is in the nucleations (a mechanics re-solve each) and the refinements, not in the
-  coupled solves, so fewer solves do not mean less CPU here: a step that crosses the first
-  nucleation is computed twice (once to locate the onset, then again after the rollback),
-  and a rejected propagation step repeats its nucleations. What to pick: for p_c alone,
-  fixed paper steps; for damage during early propagation, either fixed steps of a quarter
-  of the paper's, or `adaptive = true` at `accuracy = 1e-2`, which takes fewer solves
-  than Δt/4 for a p_c and damage as close, but (in this implementation) more CPU. The
-  lever for a real gain is a controller query "would this state nucleate?" that does not
-  nucleate, so that the onset can be found without the discarded nucleation pass.
+  p_c hardly depends on the steps — every setting agrees to a fraction of a per cent —
+  while the damaged area at the horizon does: on the §6.1 uniaxial scene it grows as the
+  steps shrink (fixed 432 s, fixed 108 s, adaptive 1e-2, adaptive 1e-3: see the table), so
+  even the Δt/4 run is not converged in damage, and the adaptive 1e-2 run (28 solves) is
+  closer to the finest run than Δt/4 (60 solves). The cost is in the nucleations (a
+  mechanics re-solve each) and the refinements, not in the coupled solves, so fewer solves
+  do not mean less CPU here: a step that crosses the first nucleation is computed twice
+  (once to locate the onset, then again after the rollback), a rejected propagation step
+  repeats its nucleations, and at 1e-3 the event_dt of 6.5 s makes the propagation cost
+  283 solves. What to pick: for p_c alone, fixed paper steps (the cheapest); for damage
+  during early propagation, `adaptive = true` at `accuracy = 1e-2`, which gets closest to
+  the finest run for fewer solves than Δt/4 but 1.4× its CPU in this implementation;
+  1e-3 only to check convergence. The lever for a real gain is a controller query "would
+  this state nucleate?" that does not nucleate, so that the onset can be found without the
+  discarded nucleation pass.
 * The Griffith scene (41 k cells) is the extreme case: nearly all of its cost is the
-  nucleation step and its refinement, so adaptive steps cost more CPU at equal p_c.
+  nucleation step and its refinement, so adaptive steps cost 3–6× the CPU at equal p_c;
+  its damage after p_c is not comparable between step sizes because the scene caps the
+  nucleations per step (`max_inner_iterations = 10`), so smaller steps grow more crack.
 """
 
 
