@@ -8,9 +8,12 @@ facet midpoints (boundaries):
 * layers ``y_min ≤ y < y_max`` and regions (box, disc, band) override the base material in
   order, then the seeded noise s ~ U(0, amplitude) per cell gives
   :math:`k_\tau = k(1-\tau_p s)` and :math:`E_\tau = E(1-\tau_e s)` (seed §6.2);
-* the fault band (centre c, length h, width δ, angle θ) is the region ``fault``: cells with
-  :math:`|(x-c)\cdot t| \le h/2` and :math:`|(x-c)\cdot n| \le \delta/2`. It starts damaged:
-  stiffness factor ρ0, Biot α_f and permeability γ_f k (``topology`` section);
+* the fault (centre c, length h, width δ, angle θ, ``shape``) is the region ``fault``: cells
+  whose centroid lies within δ/2 of the segment (``stadium``, the default) or in the
+  h × δ rectangle, by the topology controller's :func:`topology.controller.fault_mask`, so
+  the refinement zones, the damaged band without topology and the controller's initial
+  damage are the same cells. It starts damaged: stiffness factor ρ0, Biot α_f and
+  permeability γ_f k (``topology`` section);
 * the well is the boundary ``well`` (facets whose midpoints lie on the segment) or the
   region ``well`` (cells in the disc).
 
@@ -32,6 +35,7 @@ from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams, RigidPlate, Roller, Traction
 from components.mesh import Domain, RefinementZone, rectangle, with_rectangle_boundaries
 
+from .adaptive import AdaptiveSettings
 from .api import Simulation
 from .scene import Fault, Issue, Layer, MaterialRegion, Scene, SceneError, Well
 from .schedule import WellSchedule
@@ -39,6 +43,7 @@ from .schedule import WellSchedule
 __all__ = [
     "Components",
     "boundary_predicates",
+    "build_adaptive_settings",
     "build_components",
     "build_domain",
     "build_flow_params",
@@ -89,8 +94,29 @@ def band_predicate(center: tuple[float, float], length: float, width: float, ang
 
 
 def fault_predicate(fault: Fault, margin: float = 0.0) -> Predicate:
-    """The fault band, optionally grown by ``margin`` on every side."""
-    return band_predicate(fault.center, fault.length + 2 * margin, fault.width + 2 * margin, fault.angle)
+    """The fault's cells (centroid test), optionally grown by ``margin`` on every side.
+
+    One definition for every use of the fault: the region ``fault`` (damaged band when
+    topology is off, initial damage of the controller, which reads that region) and the
+    ``shape = "fault"`` refinement zones all call the controller's
+    :func:`topology.controller.fault_mask` with ``fault.shape``. Growing a stadium (the
+    points within δ/2 of the segment) by ``margin`` keeps the segment and widens the
+    radius; a rectangle grows on all four sides.
+
+    >>> from coupler.scene import Fault
+    >>> f = Fault(center=(0.0, 0.0), length=1.0, width=0.2)
+    >>> fault_predicate(f)(np.array([[0.55, 0.55, 0.0], [0.0, 0.09, 0.0]])).tolist()
+    [True, False, True]
+    """
+    from topology.controller import fault_mask
+
+    grow = 2 * margin if fault.shape == "rectangle" else 0.0
+
+    def inside(x: NDArray[np.float64]) -> NDArray[np.bool_]:
+        return fault_mask(np.asarray(x, dtype=float).T, center=fault.center, length=fault.length + grow,
+                          width=fault.width + 2 * margin, angle_deg=fault.angle, shape=fault.shape)
+
+    return inside
 
 
 def _disc(center: tuple[float, float], radius: float) -> Predicate:
@@ -292,6 +318,33 @@ def build_schedule(scene: Scene) -> WellSchedule:
     """p̄(t) = min(p0 + r t, cap)."""
     s = scene.schedule
     return WellSchedule(p0=s.p0, rate=s.rate, cap=s.cap)
+
+
+def build_adaptive_settings(scene: Scene) -> AdaptiveSettings:
+    """The step-size control of ``[time]`` with ``adaptive = true``; the accuracy sets it all.
+
+    ``p_ref`` is ``time.pressure_scale``, else |p̄(end)| of the schedule, else (None) the
+    largest |p| after the first step. The coupling tolerance is ``coupling_fraction`` × the
+    predicted local error with the scene's ``coupling.rel_tol`` as its floor. An event is
+    crossed by ``event_dt``, by default the time in which the ramp moves p̄ by
+    accuracy·p_ref (the p_c resolution the accuracy asks for), kept in [dt_min, dt_max].
+
+    >>> from coupler.scene import load_scene
+    >>> from pathlib import Path
+    >>> a = build_adaptive_settings(load_scene(Path(__file__).parents[1] / "scenes" / "insitu_uniaxial.toml",
+    ...                                        ["time.adaptive=true"]))
+    >>> a.p_ref, round(a.event_dt, 3), a.coupling_floor
+    (8000000.0, 43.2, 1e-08)
+    """
+    t = scene.time
+    sched = build_schedule(scene)
+    p_ref = t.pressure_scale if t.pressure_scale is not None else (abs(sched(t.end)) or None)
+    event_dt = t.event_dt
+    if event_dt is None and p_ref is not None and sched.rate != 0:
+        event_dt = float(np.clip(t.target * p_ref / abs(sched.rate), t.step_min, t.step_max))
+    return AdaptiveSettings(accuracy=t.target, p_ref=p_ref, dt_min=t.step_min, dt_max=t.step_max,
+                            coupling_fraction=t.fraction, coupling_floor=scene.coupling.rel_tol,
+                            event_dt=event_dt)
 
 
 def build_components(scene: Scene) -> Components:

@@ -697,6 +697,9 @@ class Fluid:
 class Fault:
     """Pre-existing geological fault: a band of length h and width δ (region ``fault``).
 
+    ``shape`` decides which cells are in it (:func:`coupler.build.fault_predicate`), for the
+    refinement zones, the damaged band and the topology controller alike.
+
     Its cells start damaged: stiffness ρ0·C, Biot α_f and permeability γ_f·k, with ρ0, α_f
     and γ_f from the ``topology`` section.
     """
@@ -706,8 +709,8 @@ class Fault:
     width: float = param(Quantity("m", gt=0), doc="δ [m]")
     angle: float = param(Quantity("degree"), 0.0, "from the x axis, counter-clockwise [degree]")
     shape: str = param(Choice(("stadium", "rectangle")), "stadium",
-                       "band ends of the topology controller's initial damage: rounded (mesh-converged "
-                       "p_c) or square; the scene's `fault` region is the rectangle")
+                       "band ends: rounded (within δ/2 of the segment; mesh-converged p_c) or square; "
+                       "one definition for the region `fault`, its refinement zones and the initial damage")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -809,16 +812,80 @@ class Schedule:
     cap: float = param(Quantity("Pa", allow_inf=True), math.inf, "[Pa]")
 
 
+_ADAPTIVE_DEFAULTS = {"accuracy": 1e-3, "coupling_fraction": 0.1}
+_ADAPTIVE_KEYS = ("accuracy", "dt_min", "dt_max", "event_dt", "pressure_scale", "coupling_fraction")
+
+
 @dataclass(frozen=True, kw_only=True)
 class Time:
-    """Uniform steps dt = end / steps from t = 0."""
+    """Uniform steps dt = end / steps from t = 0, or error-controlled steps (``adaptive``).
+
+    With ``adaptive = true`` the backward-Euler error estimate of :mod:`coupler.adaptive`
+    chooses the steps: ``accuracy`` is the accepted local error per step relative to
+    ``pressure_scale`` and sets both the step-size control and the coupling tolerance
+    (``coupling_fraction`` × the predicted local error, never below ``coupling.rel_tol``);
+    ``end / steps`` is the first step, ``dt_min``/``dt_max`` bound the steps and a topology
+    event is crossed by a step of ``event_dt``.
+    """
 
     end: float = param(Quantity("s", gt=0), doc="end time [s]")
-    steps: int = param(Integer(ge=1, le=10_000_000), doc="number of time steps")
+    steps: int = param(Integer(ge=1, le=10_000_000), doc="number of time steps (adaptive: end/steps is the first)")
+    # the adaptive keys default to None so that the resolved scene of a uniform run (summary.json,
+    # checkpoints of earlier versions) is unchanged; the properties below give the defaults
+    adaptive: bool | None = param(Boolean(), None, "error-controlled steps instead of uniform ones (default false)")
+    accuracy: float | None = param(Number(gt=0, lt=0.5), None,
+                                   "accepted local time error per step, relative to pressure_scale [-]; "
+                                   "default 1e-3")
+    dt_min: float | None = param(Quantity("s", gt=0), None, "smallest step [s]; default 1e-6·end")
+    dt_max: float | None = param(Quantity("s", gt=0), None, "largest step [s]; default end")
+    event_dt: float | None = param(Quantity("s", gt=0), None,
+                                   "step across a nucleation event [s]; default accuracy·pressure_scale/|rate|")
+    pressure_scale: float | None = param(Quantity("Pa", gt=0), None,
+                                         "p_ref of the relative error [Pa]; default |p̄(end)|, else max |p| "
+                                         "after the first step")
+    coupling_fraction: float | None = param(Number(gt=0, le=1), None,
+                                            "coupling rel_tol = this × the predicted local time error [-]; "
+                                            "default 0.1")
 
     @property
     def dt(self) -> float:
         return self.end / self.steps
+
+    @property
+    def target(self) -> float:
+        """accuracy or its default 1e-3 [-]."""
+        return self.accuracy if self.accuracy is not None else _ADAPTIVE_DEFAULTS["accuracy"]
+
+    @property
+    def fraction(self) -> float:
+        """coupling_fraction or its default 0.1 [-]."""
+        return self.coupling_fraction if self.coupling_fraction is not None else _ADAPTIVE_DEFAULTS["coupling_fraction"]
+
+    @property
+    def step_min(self) -> float:
+        """dt_min or its default 1e-6·end [s]."""
+        return self.dt_min if self.dt_min is not None else 1e-6 * self.end
+
+    @property
+    def step_max(self) -> float:
+        """dt_max or its default end [s]."""
+        return self.dt_max if self.dt_max is not None else self.end
+
+    def check(self, path: str, issues: _Issues) -> None:
+        if not self.adaptive:
+            for k in _ADAPTIVE_KEYS:
+                v = getattr(self, k)
+                if v is not None:
+                    issues.add(_join(path, k), v, f"has no effect unless {_join(path, 'adaptive')} = true")
+            return
+        lo, hi = self.step_min, self.step_max
+        if not lo < self.end:
+            issues.add(_join(path, "dt_min"), lo, f"out of range: must be < {_join(path, 'end')} = {self.end:g} s")
+        if not lo <= hi:
+            issues.add(_join(path, "dt_max"), hi, f"out of range: must be >= {_join(path, 'dt_min')} = {lo:g} s")
+        if self.event_dt is not None and not lo <= self.event_dt <= hi:
+            issues.add(_join(path, "event_dt"), self.event_dt,
+                       f"out of range: must be in [dt_min, dt_max] = [{lo:g}, {hi:g}] s")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -945,6 +1012,8 @@ class Output:
     vtu: bool = param(Boolean(), True, "write the VTU series and fields.pvd")
     figures: bool = param(Boolean(), True, "write figures/*.png at the end (maps need vtu = true)")
     figure_times: tuple[float, ...] = param(QuantityList(Quantity("s", ge=0)), (), "map times [s]; default: end")
+    interval: float | None = param(Quantity("s", gt=0), None,
+                                   "adaptive steps only: output at every multiple of this [s], landed exactly")
     probes: tuple[Probe, ...] = param(Named(Probe), ())
 
 
@@ -1024,6 +1093,9 @@ class Scene:
                 issues.add(f"output.probes.{p.name}.at", list(p.at), "must lie inside the domain")
 
     def _check_consistency(self, issues: _Issues) -> None:
+        if self.output.interval is not None and not self.time.adaptive:
+            issues.add("output.interval", self.output.interval,
+                       "needs time.adaptive = true (uniform steps use output.every)")
         if self.topology.enabled and self.fault is None and self.topology.delta is None:
             issues.add("topology.delta", _ABSENT, "topology.enabled needs a [fault] section or topology.delta (δ)")
         if self.coupling.scheme == "undrained" and math.isinf(self.material.biot_modulus):

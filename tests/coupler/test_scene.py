@@ -176,6 +176,49 @@ def test_cross_checks_name_the_key_path(overrides: list, path: str, fragment: st
     assert any(i.path == path and fragment in i.message for i in err.issues), str(err)
 
 
+ADAPTIVE = "time.adaptive=true"
+
+
+@pytest.mark.parametrize(("overrides", "path", "value", "fragment"), [
+    ([ADAPTIVE, "time.accuracy=2"], "time.accuracy", 2, "out of range: must be < 0.5"),
+    ([ADAPTIVE, "time.accuracy=0"], "time.accuracy", 0, "out of range: must be > 0"),
+    ([ADAPTIVE, "time.accuracy='x'"], "time.accuracy", "x", "cannot read a quantity"),
+    ([ADAPTIVE, "time.dt_min=-1"], "time.dt_min", -1, "must be > 0 s"),
+    ([ADAPTIVE, "time.dt_min=300 s"], "time.dt_min", 300.0, "must be < time.end = 250 s"),
+    ([ADAPTIVE, "time.dt_min=10 s", "time.dt_max=1 s"], "time.dt_max", 1.0, "must be >= time.dt_min = 10 s"),
+    ([ADAPTIVE, "time.dt_max=10 s", "time.event_dt=20 s"], "time.event_dt", 20.0, "in [dt_min, dt_max]"),
+    ([ADAPTIVE, "time.coupling_fraction=1.5"], "time.coupling_fraction", 1.5, "must be <= 1"),
+    ([ADAPTIVE, "time.pressure_scale=0 Pa"], "time.pressure_scale", "0 Pa", "must be > 0 Pa"),
+    (["time.accuracy=1e-4"], "time.accuracy", 1e-4, "no effect unless time.adaptive = true"),
+    (["time.dt_max=1 s"], "time.dt_max", 1.0, "no effect unless time.adaptive = true"),
+    (["output.interval=10 s"], "output.interval", 10.0, "needs time.adaptive = true"),
+    ([ADAPTIVE, "time.adaptve=true"], "time.adaptve", True, "did you mean 'time.adaptive'"),
+], ids=lambda x: x if isinstance(x, str) else None)
+def test_bad_adaptive_keys_name_key_value_and_range(overrides: list, path: str, value: object, fragment: str) -> None:
+    err = _error(TERZAGHI, overrides)
+    hit = [i for i in err.issues if i.path == path]
+    assert hit, str(err)
+    assert fragment in hit[0].message, str(err)
+    assert hit[0].value == value
+
+
+def test_adaptive_keys_are_read_in_si_and_the_accuracy_sets_the_controls() -> None:
+    from coupler.build import build_adaptive_settings
+
+    scene = load_scene(TERZAGHI, [ADAPTIVE, "time.accuracy='1e-3'", "time.dt_min=1 ms", "time.dt_max=1 min"])
+    a = build_adaptive_settings(scene)
+    assert (a.accuracy, a.dt_min, a.dt_max) == (1e-3, 1e-3, 60.0)
+    assert a.coupling_fraction == 0.1
+    assert a.coupling_floor == scene.coupling.rel_tol
+    assert a.p_ref is None  # no schedule: the largest |p| after the first step
+    assert scene_from_dict(scene_to_dict(scene)) == scene
+    ramp = load_scene(SCENES_DIR / "insitu_uniaxial.toml", [ADAPTIVE, "time.accuracy=1e-2"])
+    b = build_adaptive_settings(ramp)
+    # p_ref = |p̄(end)| = the 8 MPa cap; event_dt: the ramp (2/3 MPa/h) moves p̄ by accuracy·p_ref
+    assert b.p_ref == 8e6
+    assert b.event_dt == pytest.approx(1e-2 * 8e6 / (0.6666667e6 / 3600), rel=1e-12)
+
+
 # -- overrides ---------------------------------------------------------------------------------
 def test_set_overrides_merge_before_validation() -> None:
     base = load_scene(TERZAGHI)
@@ -232,23 +275,50 @@ def test_layers_regions_and_seeded_noise_give_per_cell_values() -> None:
     np.testing.assert_array_equal(again.E, c.material.E)  # seeded
 
 
-def test_fault_band_is_refined_and_starts_damaged() -> None:
-    scene = load_scene(TERZAGHI, [("fault", FAULT), ("mesh.refine", [{"shape": "fault", "margin": 0.1, "size": 0.05}]),
+def _segment_distance(x: np.ndarray, center: np.ndarray, angle_deg: float, length: float) -> tuple[np.ndarray, ...]:
+    """Along- and across-coordinates of points x relative to the fault, and the distance to its segment."""
+    th = math.radians(angle_deg)
+    rel = x - center
+    along, across = rel @ [math.cos(th), math.sin(th)], rel @ [-math.sin(th), math.cos(th)]
+    return along, across, np.hypot(along - np.clip(along, -length / 2, length / 2), across)
+
+
+@pytest.mark.parametrize("shape", ["stadium", "rectangle"])
+def test_fault_band_is_refined_and_starts_damaged(shape: str) -> None:
+    import topology
+
+    scene = load_scene(TERZAGHI, [("fault", {**FAULT, "shape": shape}),
+                                  ("mesh.refine", [{"shape": "fault", "margin": 0.1, "size": 0.05}]),
                                   "topology.rho0=1e-4", "topology.permeability_contrast=100"])
     sim = build_simulation(scene)
     d = sim.domain
     cells = d.regions["fault"]
     assert cells.size > 0
-    assert d.h_cells()[cells].max() <= 0.05 * (1 + 1e-9)
-    th = math.radians(30)
-    rel = d.centroids[cells] - np.array([0.5, 5.0])
-    assert np.all(np.abs(rel @ [math.cos(th), math.sin(th)]) <= 0.3 + 1e-12)
-    assert np.all(np.abs(rel @ [-math.sin(th), math.cos(th)]) <= 0.05 + 1e-12)
+    along, across, dist = _segment_distance(d.centroids, np.array([0.5, 5.0]), 30.0, 0.6)
+    # the geometric definition, written out independently of coupler.build (1e-12: round-off of the rotation)
+    box = (np.abs(along) <= 0.3 + 1e-12) & (np.abs(across) <= 0.05 + 1e-12)
+    expected = dist <= 0.05 + 1e-12 if shape == "stadium" else box
+    np.testing.assert_array_equal(np.flatnonzero(expected), np.sort(cells))
+    if shape == "stadium":
+        assert np.any(np.abs(along[cells]) > 0.3)  # the rounded ends reach past the segment
+    # refinement zone: the same shape grown by the margin 0.1 m
+    grown = dist <= 0.15 if shape == "stadium" else (np.abs(along) <= 0.4) & (np.abs(across) <= 0.15)
+    assert d.h_cells()[grown].max() <= 0.05 * (1 + 1e-9)
     rho = sim.mechanics.get("stiffness_factor")
     k = sim.flow.get("permeability")
     assert np.all(rho[cells] == 1e-4)
     assert np.count_nonzero(rho < 1) == cells.size
     np.testing.assert_allclose(k[cells], 100 * 9.86e-14)
+    # the controller's initial damage is the same cells, by the region and by its own fault_mask
+    topo = load_scene(TERZAGHI, [("fault", {**FAULT, "shape": shape}),
+                                 ("mesh.refine", [{"shape": "fault", "margin": 0.1, "size": 0.05}]),
+                                 "topology.enabled=true", "topology.fracture_energy=100 J/m^2"])
+    tsim = build_simulation(topo)
+    ctl = topology.build_controller(topo, tsim)
+    np.testing.assert_array_equal(np.flatnonzero(ctl.initial_damage), np.sort(tsim.domain.regions["fault"]))
+    own = topology.fault_mask(tsim.domain.centroids, center=(0.5, 5.0), length=0.6, width=0.1, angle_deg=30.0,
+                              shape=shape)
+    np.testing.assert_array_equal(own, ctl.initial_damage)
 
 
 def test_unresolved_fault_band_is_a_scene_error() -> None:
