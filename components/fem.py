@@ -10,6 +10,7 @@ sparse mat-vec instead of an assembly.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -17,14 +18,19 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
+from scipy.sparse import _sparsetools
 from skfem import Basis, BilinearForm, LinearForm
 
 __all__ = [
+    "UPDATE_RESIDUAL_TOL",
     "CellwiseMatrix",
     "Factorization",
     "cell_areas",
     "cell_average_operator",
     "cellwise_vector_operator",
+    "definite_low_rank",
+    "factorization_counts",
+    "refactor",
 ]
 
 
@@ -34,6 +40,43 @@ def cell_areas(mesh) -> NDArray[np.float64]:
     a = p[:, t[1]] - p[:, t[0]]
     b = p[:, t[2]] - p[:, t[0]]
     return 0.5 * np.abs(a[0] * b[1] - a[1] * b[0])
+
+
+#: (row, col) → CSR slot maps per pair of bases (weak: dropped with the basis)
+_PATTERNS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def _entry_map(rows, cols, shape) -> tuple[NDArray[np.int64], sp.csr_matrix]:
+    """The CSR slot of every COO triplet and the CSR pattern (ones), duplicates merged.
+
+    A row-wise counting sort (scipy's ``coo_tocsr``) and a sort within each row replace a
+    global sort of the triplet keys: O(N) plus short per-row sorts.
+
+    Examples
+    --------
+    >>> inv, pat = _entry_map(np.array([1, 0, 1, 0]), np.array([0, 1, 0, 0]), (2, 2))
+    >>> inv.tolist(), pat.indices.tolist(), pat.indptr.tolist()
+    ([2, 1, 2, 0], [0, 1, 0], [0, 2, 3])
+    """
+    n_rows, n_cols = shape
+    r = np.asarray(rows, dtype=np.int64)
+    c = np.asarray(cols, dtype=np.int64)
+    n = r.size
+    indptr = np.empty(n_rows + 1, dtype=np.int64)
+    indices = np.empty(n, dtype=np.int64)
+    origin = np.empty(n, dtype=np.int64)
+    _sparsetools.coo_tocsr(n_rows, n_cols, n, r, c, np.arange(n, dtype=np.int64), indptr, indices, origin)
+    _sparsetools.csr_sort_indices(n_rows, indptr, indices, origin)
+    row_of = np.repeat(np.arange(n_rows, dtype=np.int64), np.diff(indptr))
+    first = np.ones(n, dtype=bool)
+    first[1:] = (indices[1:] != indices[:-1]) | (row_of[1:] != row_of[:-1])
+    slot = np.cumsum(first) - 1
+    inv = np.empty(n, dtype=np.int64)
+    inv[origin] = slot
+    u_indices = indices[first]
+    u_indptr = np.concatenate([[0], np.cumsum(np.bincount(row_of[first], minlength=n_rows))])
+    pattern = sp.csr_matrix((np.ones(u_indices.size), u_indices, u_indptr), shape=(n_rows, n_cols))
+    return inv, pattern
 
 
 def cell_average_operator(mesh) -> sp.csr_matrix:
@@ -71,22 +114,25 @@ class CellwiseMatrix:
         vb = ubasis if vbasis is None else vbasis
         idx, data, shape, _ = form._assemble(ubasis, vb, **kwargs)
         cell = np.arange(data.size) % ubasis.nelems
-        return cls.from_coo(idx[0], idx[1], data, cell, shape, ubasis.nelems)
+        # every form on the same pair of bases has the same (row, col) triplets: map them once
+        cache = _PATTERNS.setdefault(ubasis, {})
+        hit = cache.get(id(vb))
+        if hit is None or not (np.array_equal(hit[0], idx[0]) and np.array_equal(hit[1], idx[1])):
+            hit = (idx[0], idx[1], _entry_map(idx[0], idx[1], shape))
+            cache[id(vb)] = hit
+        return cls._from_map(hit[2], data, cell, shape, ubasis.nelems)
 
     @classmethod
     def from_coo(cls, rows, cols, data, cell, shape, n_cells: int) -> CellwiseMatrix:
         """Build from element-wise COO triplets tagged with the cell they come from."""
-        n_rows, n_cols = shape
-        # unique (row, col) pairs in row-major order are exactly the CSR data order
-        key = np.asarray(rows, dtype=np.int64) * n_cols + np.asarray(cols, dtype=np.int64)
-        ukey, inv = np.unique(key, return_inverse=True)
-        weights = sp.csr_matrix((data, (inv, cell)), shape=(ukey.size, n_cells))
+        return cls._from_map(_entry_map(rows, cols, shape), data, cell, shape, n_cells)
+
+    @classmethod
+    def _from_map(cls, entry_map: tuple[NDArray[np.int64], sp.csr_matrix], data, cell, shape,
+                  n_cells: int) -> CellwiseMatrix:
+        inv, pattern = entry_map
+        weights = sp.csr_matrix((data, (inv, cell)), shape=(pattern.nnz, n_cells))
         weights.sum_duplicates()
-        prow, pcol = ukey // n_cols, ukey % n_cols
-        pattern = sp.csr_matrix((np.ones(ukey.size), (prow, pcol)), shape=(n_rows, n_cols))
-        pattern.sort_indices()
-        if pattern.nnz != ukey.size:  # pragma: no cover - safety
-            raise RuntimeError("CellwiseMatrix: pattern construction lost entries")
         return cls(pattern=pattern, weights=weights)
 
     @classmethod
@@ -119,30 +165,131 @@ def cellwise_vector_operator(form: LinearForm, basis: Basis, **kwargs) -> sp.csr
     return g
 
 
+#: relative residual ‖b − A x‖/‖b‖ above which a solve with an *updated* factorisation is
+#: refined and, if that does not help, refactorised: 100× what a fresh factorisation reaches on
+#: the damaged elasticity matrices (≈ 1e-11 with ρ0 = 1e-5), so only a degraded update triggers it
+UPDATE_RESIDUAL_TOL: float = 1e-9
+#: eigenvalues of the changed block below this fraction of the largest are rounding noise of
+#: the exactly rank-deficient element stiffnesses (rigid modes), not part of the change
+_RANK_TOL: float = 1e-13
+
+
+#: process-wide tally of factorisations, low-rank updates and fallbacks (benchmark diagnostics,
+#: read with :func:`factorization_counts`; components keep their own counters for logic)
+_COUNTS: dict[str, int] = {"factorizations": 0, "updates": 0, "fallbacks": 0}
+
+
+def factorization_counts() -> dict[str, int]:
+    """Copy of the process-wide tally of factorisations, low-rank updates and fallbacks."""
+    return dict(_COUNTS)
+
+
+def _cholmod():
+    """``sksparse.cholmod.cholesky`` or None (scikit-sparse is an optional dependency)."""
+    try:  # pragma: no cover - optional dependency
+        from sksparse.cholmod import cholesky
+    except ImportError:
+        return None
+    return cholesky
+
+
+def _same_pattern(a: sp.csc_matrix, b: sp.csc_matrix) -> bool:
+    return (a.shape == b.shape and a.nnz == b.nnz and np.array_equal(a.indptr, b.indptr)
+            and np.array_equal(a.indices, b.indices))
+
+
+def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, *,
+                      rank_tol: float = _RANK_TOL) -> tuple[sp.csc_matrix, int] | None:
+    """``(C, sign)`` with ``delta = sign·C Cᵀ`` for a semidefinite sparse change; None if indefinite.
+
+    The change is supported on the rows it touches, S. Its block ``sign·delta[S, S]`` is
+    factorised by a pivot-free LDLᵀ in the elimination ``order`` of the factor to be updated
+    (``order[i]`` = position of row i), so the columns of C have the pattern of a Cholesky
+    factor of a principal submatrix, which lies inside the pattern of the big factor: the
+    update creates no fill, and changes far apart (two crack tips) stay uncoupled. Pivots
+    below ``rank_tol`` of the largest diagonal are the exact rank deficiency of element
+    stiffnesses (rigid modes) in round-off; their columns are dropped, so the rank is that of
+    the change (≤ 3 per P1 elasticity cell), not |S|.
+
+    Examples
+    --------
+    >>> d = sp.csc_matrix(-np.array([[2.0, 1.0, 0.0], [1.0, 1.0, 0.0], [0.0, 0.0, 0.0]]))
+    >>> c, sign = definite_low_rank(d)
+    >>> bool(np.allclose(sign * (c @ c.T).toarray(), d.toarray())), sign, c.shape[1]
+    (True, -1, 2)
+    """
+    d = sp.csr_matrix(delta)
+    n = d.shape[0]
+    rows = np.unique(d.nonzero()[0])
+    if rows.size == 0:
+        return sp.csc_matrix((n, 0)), 1
+    if order is not None:
+        rows = rows[np.argsort(np.asarray(order)[rows], kind="stable")]
+    block = d[rows][:, rows].toarray()
+    diag = np.diag(block)
+    sign = -1 if diag.sum() < 0 else 1
+    work = sign * 0.5 * (block + block.T)
+    scale = float(np.abs(np.diag(work)).max())
+    tol = rank_tol * scale
+    m = rows.size
+    cols = np.zeros((m, m))
+    for j in range(m):
+        dj = work[j, j]
+        if dj < -tol:
+            return None  # indefinite
+        if dj <= tol:
+            if np.abs(work[j + 1:, j]).max(initial=0.0) > np.sqrt(tol * scale):
+                return None  # a zero pivot with a non-zero column: not semidefinite
+            continue
+        col = work[j:, j] / np.sqrt(dj)
+        cols[j:, j] = col
+        work[j:, j:] -= np.outer(col, col)
+    keep = np.flatnonzero(np.any(cols != 0.0, axis=0))
+    c = sp.csc_matrix(cols[:, keep])
+    c = sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, keep.size))
+    return c, sign
+
+
 class Factorization:
     """A direct factorisation reused for every right-hand side until the matrix changes.
 
     Uses CHOLMOD (scikit-sparse) when importable and the matrix is declared SPD, otherwise
     SuperLU with the ``MMD_AT_PLUS_A`` ordering, which performance.md measured 2× faster than
     SuperLU's default COLAMD on these matrices.
+
+    :meth:`refreshed` turns it into a factorisation of a changed matrix. With CHOLMOD, a change
+    of low rank (a damage update ρ → ρ0 in a few cells) is an exact rank update/downdate of the
+    Cholesky factor (``cholmod_updown``), milliseconds instead of a refactorisation; every
+    solve with an updated factor checks its residual against :data:`UPDATE_RESIDUAL_TOL`,
+    refines once and refactorises if it is still above (counted in ``n_fallbacks``).
     """
 
-    def __init__(self, A: sp.spmatrix, *, spd: bool = True) -> None:
+    def __init__(self, A: sp.spmatrix, *, spd: bool = True, backend: str = "auto") -> None:
+        if backend not in ("auto", "superlu", "cholmod"):
+            raise ValueError(f"Factorization backend = {backend!r}: allowed 'auto', 'superlu', 'cholmod'")
         A = sp.csc_matrix(A)
         self.shape = A.shape
+        self.spd = spd
         self.n_factorizations = 1
+        #: low-rank updates applied over this object's life, and their summed rank
+        self.n_updates = 0
+        self.update_rank = 0
+        self.n_fallbacks = 0
+        self._updated = False  # the factor is an update: solves check their residual
+        _COUNTS["factorizations"] += 1
         self._solve: Callable[[NDArray[np.float64]], NDArray[np.float64]]
         self.backend = "superlu"
-        if spd:
-            try:  # pragma: no cover - optional dependency
-                from sksparse.cholmod import cholesky
-
-                f = cholesky(A)
-                self._solve = f
-                self.backend = "cholmod"
-                return
-            except ImportError:
-                pass
+        self._A = A
+        self._chol = None
+        self._order: NDArray[np.int64] | None = None
+        cholesky = _cholmod() if (spd and backend != "superlu") else None
+        if backend == "cholmod" and cholesky is None:
+            raise ImportError("Factorization backend 'cholmod' needs scikit-sparse (sksparse.cholmod)")
+        if cholesky is not None:  # pragma: no cover - optional dependency
+            self._chol = cholesky(A)
+            self._solve = self._chol
+            self.backend = "cholmod"
+            return
         if spd:
             lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                            options={"SymmetricMode": True})
@@ -150,7 +297,90 @@ class Factorization:
             lu = spla.splu(A, permc_spec="COLAMD")
         self._solve = lu.solve
 
+    @property
+    def updatable(self) -> bool:
+        """True if :meth:`refreshed` can update this factorisation in place (CHOLMOD)."""
+        return self._chol is not None
+
+    def refreshed(self, A: sp.spmatrix, *, max_rank: int = 600) -> Factorization:
+        """A factorisation of ``A``: this one, updated in place, when ``A`` differs from the
+        factorised matrix by a symmetric change touching ≤ ``max_rank`` rows and the backend can
+        update (CHOLMOD); otherwise a fresh one (numeric refactorisation when the pattern is the same)."""
+        A = sp.csc_matrix(A)
+        if A.shape != self.shape or not self.updatable:
+            return Factorization(A, spd=self.spd)
+        delta = (A - self._A).tocsc()
+        delta.eliminate_zeros()
+        if delta.nnz == 0:
+            self._A = A
+            return self
+        if np.unique(delta.indices).size > max_rank:  # rank ≤ rows touched; skip the eigensolve
+            return self._refactorised(A)
+        if self._order is None:  # pragma: no cover - optional dependency
+            self._order = np.argsort(self._chol.P())
+        split = definite_low_rank(delta, self._order)
+        if split is None:  # an indefinite change (not a damage update): refactorise
+            return self._refactorised(A)
+        c, sign = split
+        rank = c.shape[1]
+        if rank:  # pragma: no cover - optional dependency
+            self._chol.update_inplace(c, subtract=sign < 0)
+        self._A = A
+        self.n_updates += 1
+        self.update_rank += rank
+        self._updated = True
+        _COUNTS["updates"] += 1
+        return self
+
+    def _refactorised(self, A: sp.csc_matrix) -> Factorization:
+        if self._chol is not None and _same_pattern(A, self._A):  # pragma: no cover - optional
+            self._chol.cholesky_inplace(A)  # keeps the symbolic analysis
+            self._A = A
+            self.n_factorizations += 1
+            self._updated = False
+            _COUNTS["factorizations"] += 1
+            return self
+        return Factorization(A, spd=self.spd)
+
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
         """Solve ``A x = b``."""
-        x = self._solve(np.asarray(b, dtype=float))
-        return np.asarray(x).reshape(np.shape(b))
+        b = np.asarray(b, dtype=float)
+        x = np.asarray(self._solve(b)).reshape(np.shape(b))
+        if self._updated:
+            x = self._checked(b, x)
+        return x
+
+    def _residual(self, b: NDArray[np.float64], x: NDArray[np.float64]) -> float:
+        nb = float(np.linalg.norm(b))
+        return float(np.linalg.norm(b - self._A @ x)) / (nb if nb > 0 else 1.0)
+
+    def _checked(self, b: NDArray[np.float64], x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Residual check after updates: one refinement step, else refactorise and re-solve."""
+        if self._residual(b, x) <= UPDATE_RESIDUAL_TOL:
+            return x
+        x = x + np.asarray(self._solve(b - self._A @ x)).reshape(np.shape(b))
+        if self._residual(b, x) <= UPDATE_RESIDUAL_TOL:
+            return x
+        self.n_fallbacks += 1
+        _COUNTS["fallbacks"] += 1
+        fresh = Factorization(self._A, spd=self.spd)
+        self._chol, self._solve = fresh._chol, fresh._solve
+        self.n_factorizations += 1
+        self._updated = False
+        return np.asarray(self._solve(b)).reshape(np.shape(b))
+
+
+def refactor(old: Factorization | None, A: sp.spmatrix, *, spd: bool = True) -> Factorization:
+    """Factorisation of ``A``, updating ``old`` (the factorisation of the previous matrix) when it can.
+
+    Examples
+    --------
+    >>> A = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
+    >>> f = refactor(None, A)
+    >>> g = refactor(f, A * 2.0)
+    >>> bool(np.allclose(g.solve(np.array([1.0, 2.0])), np.linalg.solve(2 * A.toarray(), [1.0, 2.0])))
+    True
+    """
+    if old is None or old.spd != spd:
+        return Factorization(A, spd=spd)
+    return old.refreshed(A)

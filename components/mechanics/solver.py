@@ -32,7 +32,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
 
-from ..fem import CellwiseMatrix, Factorization, cell_average_operator, cellwise_vector_operator
+from ..fem import CellwiseMatrix, Factorization, cell_average_operator, cellwise_vector_operator, refactor
 from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
 from ..materials import PoroMaterial
 from ..mesh import Domain
@@ -279,7 +279,7 @@ class MechanicsSolver(ComponentBase):
                 self._Kred = (self._Tt @ K @ self._T).tocsc()
                 self._K = K
             with self.timer("factorization"):
-                self._factor = Factorization(self._Kred, spd=True)
+                self._factor = refactor(self._factor, self._Kred, spd=True)  # low-rank update if it can
             self.n_factorizations += 1
             self._dirty = False
 

@@ -1,0 +1,127 @@
+"""Factorisations: low-rank updates after a damage change are exact to solver tolerance.
+
+[TEST_1] the split ``Δ = −C Cᵀ`` of a damage change reproduces Δ and has its rank
+(3 per damaged P1 cell inside intact rock, fewer where damaged cells share vertices);
+[TEST_2] a factorisation refreshed after damaging cells solves like a fresh factorisation of the
+new matrix (CHOLMOD: in-place update; SuperLU: a new factorisation);
+[TEST_3] a corrupted update is caught by the residual check and refactorised, not returned.
+
+Reference for [TEST_2]: a fresh SuperLU factorisation (independent of CHOLMOD). The damaged
+matrices have ρ0 = 1e-5 in a band, i.e. condition numbers ~1e10; both solves reach residuals
+≈ 1e-11, so solutions agree to ~1e-6 relative at worst (κ·residual); 1e-6 is that bound.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from components.fem import UPDATE_RESIDUAL_TOL, Factorization, definite_low_rank, refactor
+from components.materials import PoroMaterial
+from components.mechanics import Fixed, MechanicsParams, MechanicsSolver, Roller, Traction
+from components.mesh import rectangle
+
+try:
+    import sksparse.cholmod  # noqa: F401
+
+    HAVE_CHOLMOD = True
+except ImportError:
+    HAVE_CHOLMOD = False
+
+RHO0 = 1e-5
+
+
+def _mechanics(size: float = 0.05) -> MechanicsSolver:
+    d = rectangle(1.0, 1.0, size)
+    mat = PoroMaterial.uniform(d.n_cells, E=1e10, nu=1 / 3, alpha=0.1, biot_modulus=3.7e10,
+                               permeability=1e-15, viscosity=1e-3)
+    bcs = (Fixed(boundary="bottom"), Roller(boundary="left"), Traction(boundary="top", traction=(0.0, -5e5)))
+    m = MechanicsSolver(d, mat, MechanicsParams(boundary_conditions=bcs))
+    m.setup(0.0)
+    return m
+
+
+def _reduced_stiffness(m: MechanicsSolver, rho: np.ndarray) -> sp.csc_matrix:
+    m.set("stiffness_factor", rho)
+    K = m.system().K
+    return (m._Tt @ K @ m._T).tocsc()
+
+
+def _band(m: MechanicsSolver) -> np.ndarray:
+    c = m.domain.centroids
+    return (np.abs(c[:, 1] - 0.5) < 0.03) & (np.abs(c[:, 0] - 0.5) < 0.2)
+
+
+def _tip_cells(m: MechanicsSolver, damaged: np.ndarray, k: int) -> np.ndarray:
+    c = m.domain.centroids
+    d = np.hypot(c[:, 0] - 0.72, c[:, 1] - 0.5)
+    d[damaged] = np.inf
+    return np.argsort(d)[:k]
+
+
+def test_low_rank_split_reproduces_the_change_and_its_rank():
+    m = _mechanics()
+    rho = np.ones(m.n_cells)
+    K0 = _reduced_stiffness(m, rho)
+    one = np.zeros(m.n_cells, dtype=bool)
+    one[_tip_cells(m, one, 1)] = True
+    rho1 = np.where(one, RHO0, 1.0)
+    delta = _reduced_stiffness(m, rho1) - K0
+    c, sign = definite_low_rank(delta)
+    # P1 element stiffness has rank 3 (6 dofs − 3 rigid modes); damage only softens: sign −1
+    assert (c.shape[1], sign) == (3, -1)
+    err = abs(sign * (c @ c.T) - delta).max()
+    assert err <= 1e-12 * abs(delta).max()  # round-off of the eigen-split of a 6×6 block
+
+
+def _check_refresh(backend: str) -> None:
+    m = _mechanics()
+    rng = np.random.default_rng(7)
+    damaged = _band(m)
+    rho = np.where(damaged, RHO0, 1.0)
+    f = Factorization(_reduced_stiffness(m, rho), backend=backend)
+    for _ in range(6):  # six nucleations of 4 cells each at the tip
+        damaged[_tip_cells(m, damaged, 4)] = True
+        rho = np.where(damaged, RHO0, 1.0)
+        K = _reduced_stiffness(m, rho)
+        f = refactor(f, K)
+        b = rng.standard_normal(K.shape[0])
+        x_ref = spla.splu(K, permc_spec="MMD_AT_PLUS_A").solve(b)
+        x = f.solve(b)
+        assert np.linalg.norm(x - x_ref) <= 1e-6 * np.linalg.norm(x_ref)
+        assert np.linalg.norm(K @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)
+    if backend == "cholmod":
+        assert (f.n_factorizations, f.n_updates, f.n_fallbacks) == (1, 6, 0)
+
+
+def test_superlu_refresh_is_a_fresh_factorisation():
+    _check_refresh("superlu")
+
+
+@pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (CHOLMOD) not installed")
+def test_cholmod_update_solves_like_a_fresh_factorisation():
+    _check_refresh("cholmod")
+
+
+@pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (CHOLMOD) not installed")
+def test_a_corrupted_update_is_refactorised():
+    m = _mechanics()
+    damaged = _band(m)
+    K0 = _reduced_stiffness(m, np.where(damaged, RHO0, 1.0))
+    f = Factorization(K0, backend="cholmod")
+    damaged[_tip_cells(m, damaged, 4)] = True
+    K1 = _reduced_stiffness(m, np.where(damaged, RHO0, 1.0))
+    f = f.refreshed(K1)
+    c, _ = definite_low_rank(K1 - K0)
+    f._chol.update_inplace(c, subtract=False)  # undo the change behind the object's back
+    b = np.ones(K1.shape[0])
+    x = f.solve(b)
+    assert f.n_fallbacks == 1
+    assert np.linalg.norm(K1 @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)
+
+
+def test_bad_backend_is_rejected():
+    with pytest.raises(ValueError, match="backend"):
+        Factorization(sp.eye(2, format="csc"), backend="mumps")
