@@ -11,8 +11,9 @@ pressures. Backward Euler, written symmetric:
 
 It needs the assembled operators, so it runs on the in-process solvers only; a block
 factorisation is kept while the coefficients and Δt do not change. The matrix is scaled
-symmetrically (unit diagonal magnitudes) before SuperLU, which performance.md §4 found
-essential for accuracy and speed on this saddle-point system.
+symmetrically (unit diagonal magnitudes) and factorised by SuperLU with a symmetric ordering
+and no pivoting, which performance.md §4 found essential for accuracy and speed on this
+saddle-point system.
 """
 
 from __future__ import annotations
@@ -79,7 +80,11 @@ class MonolithicCoupler:
         d = np.sqrt(np.maximum(np.abs(J.diagonal()), 1e-300))
         self._scale = 1.0 / d
         Ds = sp.diags(self._scale)
-        self._lu = spla.splu((Ds @ J @ Ds).tocsc(), permc_spec="COLAMD")
+        # symmetric ordering without pivoting: the scaled block is quasi-definite (K and S SPD),
+        # which has an LDLᵀ-type factorisation for every symmetric ordering; 1.8× faster than
+        # COLAMD with partial pivoting at 5.7e4 unknowns, same residual (≈ 1e-11; performance.md §4)
+        self._lu = spla.splu((Ds @ J @ Ds).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                             options={"SymmetricMode": True})
         self._Br, self._Kr = Br, Kr
         self._key = key
         self.n_factorizations += 1

@@ -653,9 +653,9 @@ class TopologyController:
         self._frozen_pressure = self.simulation.mechanics.get("pressure")
         s = self.settings
         td = self.topological_derivative()
-        if s.refinement.enabled and _area_of(td < 0, self.simulation.domain.areas) >= s.nucleation_area:
+        if s.refinement.enabled and _area_of(td < 0, self._areas()) >= s.nucleation_area:
             td, _ = self._refine_ahead(td)  # line 6 before the first nucleation of the step
-        if self.critical_pressure is None and _area_of(td < 0, self.simulation.domain.areas) >= s.nucleation_area:
+        if self.critical_pressure is None and _area_of(td < 0, self._areas()) >= s.nucleation_area:
             self._locate_critical()
         new: list[NucleationEvent] = []
         changed = False
@@ -663,17 +663,17 @@ class TopologyController:
             if it > 1:
                 td = self.topological_derivative()
             star = td < 0
-            if _area_of(star, self.simulation.domain.areas) < s.nucleation_area:
+            if _area_of(star, self._areas()) < s.nucleation_area:
                 break
             if s.refinement.enabled and it > 1:
                 td, star = self._refine_ahead(td)
-                if _area_of(star, self.simulation.domain.areas) < s.nucleation_area:
+                if _area_of(star, self._areas()) < s.nucleation_area:
                     break
             beta, omega = self._select(td, star)
             new.append(self._nucleate(omega, beta, float(td[star].min()), it))
             changed = True
         else:
-            if _area_of(self.topological_derivative() < 0, self.simulation.domain.areas) >= s.nucleation_area:
+            if _area_of(self.topological_derivative() < 0, self._areas()) >= s.nucleation_area:
                 warnings.warn(f"topology: {s.max_inner_iterations} nucleations in one step at t = "
                               f"{self.simulation.time!r} s; continuing with |ω*| ≥ A_n", RuntimeWarning,
                               stacklevel=2)
@@ -688,6 +688,15 @@ class TopologyController:
         return new
 
     # -- internals ------------------------------------------------------------------------------
+    def _areas(self) -> Array:
+        """Cell areas of the current mesh, computed once per mesh (read many times per step)."""
+        dom = self.simulation.domain
+        cached = getattr(self, "_areas_cache", None)
+        if cached is None or cached[0] is not dom:
+            cached = (dom, dom.areas)
+            self._areas_cache = cached
+        return cached[1]
+
     def _log(self, msg: str) -> None:
         if self.log is not None:
             self.log(msg)
@@ -815,7 +824,7 @@ class TopologyController:
     def _select(self, td: Array, star: NDArray[np.bool_]) -> tuple[float, NDArray[np.bool_]]:
         """ω^β: one inclusion per connected part of ω* that alone reaches A_n (one per active
         tip or branch), else one inclusion in all of ω* (seed eq. 44)."""
-        areas = self.simulation.domain.areas
+        areas = self._areas()
         target = self.settings.nucleation_area
         if self.settings.per_front:
             n, label = _components(self.simulation.domain.mesh, star)

@@ -92,7 +92,7 @@ def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float
         return mesh
     tree = cKDTree(pts)
     for _ in range(max_passes):
-        dist, _ = tree.query(_centroids(mesh), k=1)
+        dist, _ = tree.query(_centroids(mesh), k=1, distance_upper_bound=2.0 * radius)  # inf beyond
         marked = (dist <= radius) & (_h(mesh) > size * (1 + 1e-9))
         if not marked.any() or mesh.t.shape[1] >= max_cells:
             break
@@ -111,7 +111,7 @@ def transfer_domain(old: Domain, mesh: MeshTri) -> tuple[Domain, NDArray[np.int6
     >>> new.n_cells, sorted(new.boundaries), new.boundaries["left"].size
     (32, ['bottom', 'left', 'right', 'top'], 4)
     """
-    parent, _ = locate_points(old.mesh, _centroids(mesh).T)
+    parent = _parents(old.mesh, mesh)
     if np.any(parent < 0):
         raise RuntimeError("transfer_domain: a new cell lies outside the old mesh (not nested?)")
     regions = {k: np.flatnonzero(np.isin(parent, v)).astype(np.int64) for k, v in old.regions.items()}
@@ -137,6 +137,42 @@ def transfer_domain(old: Domain, mesh: MeshTri) -> tuple[Domain, NDArray[np.int6
             hit |= in_b[f] & on
         boundaries[name] = nbf[hit].astype(np.int64)
     return Domain(mesh=mesh, boundaries=boundaries, regions=regions), parent
+
+
+def _keeps_vertices(old: MeshTri, new: MeshTri) -> bool:
+    """True if the first vertices of ``new`` are those of ``old`` (scikit-fem's ``refined``)."""
+    n = old.p.shape[1]
+    return new.p.shape[1] >= n and np.array_equal(new.p[:, :n], old.p)
+
+
+def _cell_keys(t: NDArray[np.int64], n: int) -> NDArray[np.int64]:
+    s = np.sort(t, axis=0).astype(np.int64)
+    return (s[0] * n + s[1]) * n + s[2]
+
+
+def _parents(old: MeshTri, new: MeshTri) -> NDArray[np.int64]:
+    """Parent cell in ``old`` of every cell of the nested ``new`` (−1 if none).
+
+    Cells that refinement left untouched (same three old vertices) are matched by their vertex
+    triple; only the new cells are located geometrically (:func:`locate_points`).
+    """
+    parent = -np.ones(new.t.shape[1], dtype=np.int64)
+    todo = np.arange(new.t.shape[1])
+    n_old = old.p.shape[1]
+    n = new.p.shape[1]
+    if _keeps_vertices(old, new) and n**3 < np.iinfo(np.int64).max:
+        same = np.all(new.t < n_old, axis=0)
+        okeys = _cell_keys(old.t, n)
+        order = np.argsort(okeys)
+        cand = np.flatnonzero(same)
+        nkeys = _cell_keys(new.t[:, cand], n)
+        pos = np.clip(np.searchsorted(okeys[order], nkeys), 0, order.size - 1)
+        hit = okeys[order][pos] == nkeys
+        parent[cand[hit]] = order[pos[hit]]
+        todo = np.flatnonzero(parent < 0)
+    if todo.size:
+        parent[todo], _ = locate_points(old, _centroids(new)[todo].T)
+    return parent
 
 
 def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray[np.int64], Array]:
@@ -191,11 +227,19 @@ def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array) -> Array:
     >>> float(interpolate_p1(m, m.p[0] + 2 * m.p[1], np.array([[0.25], [0.5]]))[0])
     1.25
     """
-    cell, lam = locate_points(old_mesh, points)
+    pts = np.asarray(points, dtype=float)
+    v = np.asarray(values, dtype=float)
+    n_old = old_mesh.p.shape[1]
+    out = np.empty(pts.shape[1])
+    start = 0
+    if pts.shape[1] >= n_old and np.array_equal(pts[:, :n_old], old_mesh.p):
+        out[:n_old] = v  # the old vertices of a nested refinement keep their values
+        start = n_old
+    cell, lam = locate_points(old_mesh, pts[:, start:])
     if np.any(cell < 0):
         raise RuntimeError("interpolate_p1: a point lies outside the old mesh")
-    v = np.asarray(values, dtype=float)
-    return (lam * v[old_mesh.t[:, cell].T]).sum(axis=1)
+    out[start:] = (lam * v[old_mesh.t[:, cell].T]).sum(axis=1)
+    return out
 
 
 def _transfer_mech_params(params: Any, parent: NDArray[np.int64], n_old: int) -> Any:
@@ -256,7 +300,7 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
     if not omega.any() or dom.n_cells >= rs.max_cells:
         return None
     pts = dom.centroids[omega]
-    dist, _ = cKDTree(pts).query(dom.centroids, k=1)
+    dist, _ = cKDTree(pts).query(dom.centroids, k=1, distance_upper_bound=2.0 * trigger)  # inf beyond
     if not np.any((dist <= trigger) & (dom.h_cells() > size * (1 + 1e-9))):
         return None
     mesh = refine_mesh_near(dom.mesh, pts, radius=max(radius, trigger), size=size, max_cells=rs.max_cells)
