@@ -2,27 +2,40 @@
 
 Usage::
 
-    python benchmarks/paper_scenes.py [--scenes NAME ...] [--out DIR] [--docs docs]
+    python benchmarks/paper_scenes.py [--scene NAME ...] [--budget 600] [--docs docs]
+    python benchmarks/paper_scenes.py --table          # the cost table of docs/paper-reproduction.md
+
+``--scene`` may be repeated; each scene is independent, so scenes can run in parallel
+processes (the results JSON is merged under a file lock).
 
 For every scene this runs the runner's loop in-process (``coupler.build.build_simulation``,
 ``topology.build_controller``, ``sim.step`` / ``controller.after_step``) for the scene's
-N = 200 steps or until the wall-time budget (``--budget``, default 600 s, the issue's
-target) is spent, then writes
+N = 200 steps or until the budget (``--budget``, default 600 s, the issue's target; wall time,
+or CPU time with ``--clock cpu`` on a shared machine) is spent, checked between steps, then writes
 
 * ``<docs>/paper-results.json``: critical pressure, nucleation time, damaged area, events,
-  refinements, cells, steps done, wall time and status per scene (merged with earlier
-  entries; ``status = "budget"`` means the budget ran out before step N);
+  refinements, cells, steps done, wall and CPU time, the slowest step, the mechanics
+  factorisations and low-rank updates, the sparse backend, and the status per scene (merged
+  with earlier entries; ``status = "budget"`` means the budget ran out before step N);
 * ``<docs>/figures/damage_<scene>.png``: the last damage, zoomed on the damaged region;
 * for the stratified cases, a run at constant well pressure (8 MPa, topology off) and the
   time after which the pressure field stays within 1 % of its final value, the paper's
   "steady state after about 15 hours".
 
-Wall times are those of this machine (2 cores); they are a report, not a test.
+Wall times are those of this machine (2 cores, shared); they are a report, not a test. CPU
+time (``time.process_time``, all threads of the process) is recorded next to them because the
+machine is shared: wall time over CPU time shows the contention.
+
+The mechanics re-solve after each nucleation is a low-rank update of the Cholesky factor when
+scikit-sparse (CHOLMOD) is installed (``apt-get install libsuitesparse-dev`` then
+``pip install scikit-sparse==0.4.16``), otherwise a SuperLU refactorisation; ``backend`` in
+the results says which one ran.
 """
 
 from __future__ import annotations
 
 import argparse
+import fcntl
 import json
 import sys
 import time
@@ -92,15 +105,18 @@ def steady_time(scene_path: Path, *, tol: float = 0.01) -> float | None:
     return float((i + 1) * dt) if i < n else None
 
 
-def run_scene(name: str, docs: Path, budget: float, overrides: list[str]) -> dict:
+def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock: str = "wall") -> dict:
     """The runner's loop (build, controller, step, after_step) with a wall-time budget."""
     import topology
+    from components.fem import factorization_counts
     from coupler.build import build_simulation
     from coupler.scene import load_scene
 
     path = ROOT / "scenes" / f"{name}.toml"
-    entry: dict = {"scene": f"scenes/{name}.toml", "paper": PAPER.get(name, {}), "overrides": overrides}
-    t0 = time.perf_counter()
+    entry: dict = {"scene": f"scenes/{name}.toml", "paper": PAPER.get(name, {}), "overrides": overrides,
+                   "budget_s": budget, "budget_clock": clock}
+    t0, c0 = time.perf_counter(), time.process_time()
+    spent = (lambda: time.perf_counter() - t0) if clock == "wall" else (lambda: time.process_time() - c0)
     try:
         scene = load_scene(path, overrides)
         sim = build_simulation(scene)
@@ -109,7 +125,8 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str]) -> dic
         n, dt = scene.time.steps, scene.time.dt
         step_walls: list[float] = []
         k = 0
-        while k < n and time.perf_counter() - t0 <= budget:
+        counts0 = factorization_counts()
+        while k < n and spent() <= budget:
             t1 = time.perf_counter()
             report = sim.step(dt)
             ctl.after_step(sim, report)
@@ -120,6 +137,9 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str]) -> dic
                      time_reached_s=float(sim.time), **ctl.summary())
         entry.pop("mesh_history", None)
         entry["max_step_wall_s"] = float(max(step_walls))
+        entry["slowest_step"] = int(np.argmax(step_walls)) + 1
+        entry.update({f"mechanics_{k}": v - counts0[k] for k, v in factorization_counts().items()})
+        entry["mechanics_backend"] = getattr(sim.mechanics._factor, "backend", "none")
         entry["settings"] = {"unilateral": ctl.settings.unilateral,
                              "prestress_follows_damage": ctl.settings.prestress_follows_damage,
                              "kappa_J_m3": ctl.kappa, "nucleation_area_m2": ctl.settings.nucleation_area}
@@ -128,6 +148,7 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str]) -> dic
     except Exception as exc:  # record the failure, keep going with the other scenes
         entry.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
     entry["wall_time_s"] = time.perf_counter() - t0
+    entry["cpu_time_s"] = time.process_time() - c0
     if name.startswith("stratified"):
         t1 = time.perf_counter()
         try:
@@ -138,25 +159,71 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str]) -> dic
     return entry
 
 
+def cost_table(results: dict) -> str:
+    """The cost table of docs/paper-reproduction.md from the results JSON."""
+    head = ("| scene | steps done of N | simulated time | events | refinements | cells at the end "
+            "| wall time | CPU time | budget | slowest step (wall) | mechanics factorisations / low-rank updates "
+            "| backend |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = [head]
+    for name in PAPER:
+        e = results.get(name)
+        if e is None or e.get("status") == "failed":
+            continue
+        rows.append(
+            f"| {name} | {e['steps']} of {e['steps_planned']} | {e['time_reached_s'] / 3600:.2f} h "
+            f"| {e['events']} | {e['refinements']} | {e['mesh_cells']} | {e['wall_time_s']:.0f} s "
+            f"| {e.get('cpu_time_s', float('nan')):.0f} s "
+            f"| {e.get('budget_s', 600):.0f} s {e.get('budget_clock', 'wall')} "
+            f"| {e['max_step_wall_s']:.0f} s (step {e.get('slowest_step', '?')}) "
+            f"| {e.get('mechanics_factorizations', '?')} / {e.get('mechanics_updates', '?')} "
+            f"| {e.get('mechanics_backend', '?')} |")
+    return "\n".join(rows)
+
+
+def _merge_results(results_path: Path, name: str, entry: dict) -> None:
+    """Read-merge-write under an exclusive lock, so parallel ``--scene`` runs keep each other's entries."""
+    results_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(results_path.with_suffix(".lock"), "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        results = json.loads(results_path.read_text()) if results_path.exists() else {}
+        results[name] = entry
+        tmp = results_path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+        tmp.replace(results_path)
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--scenes", nargs="*", default=list(PAPER))
-    ap.add_argument("--budget", type=float, default=600.0, help="wall-time budget per scene [s]")
+    ap.add_argument("--scene", "--scenes", nargs="*", action="extend", dest="scenes", default=None,
+                    help=f"scene name (repeatable); default all of {', '.join(PAPER)}")
+    ap.add_argument("--budget", type=float, default=600.0, help="time budget per scene [s]")
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="what the budget counts: wall time (the issue's target, on an idle machine) or "
+                         "the process's CPU time (all threads; fair on a shared machine, never below wall "
+                         "time of an idle run)")
     ap.add_argument("--set", action="append", default=[], dest="overrides",
                     help="scene override applied to every scene (key.path=value)")
     ap.add_argument("--docs", default=str(ROOT / "docs"))
     ap.add_argument("--results", default=None, help="results JSON (default: DOCS/paper-results.json)")
+    ap.add_argument("--table", action="store_true", help="print the cost table from the results and exit")
     a = ap.parse_args(argv)
     docs = Path(a.docs)
     results_path = Path(a.results) if a.results else docs / "paper-results.json"
-    results = json.loads(results_path.read_text()) if results_path.exists() else {}
-    for name in a.scenes:
+    if a.table:
+        print(cost_table(json.loads(results_path.read_text())))
+        return 0
+    names = a.scenes or list(PAPER)
+    unknown = [n for n in names if n not in PAPER]
+    if unknown:
+        ap.error(f"--scene {unknown[0]!r}: allowed {', '.join(PAPER)}")
+    if not (a.budget > 0):
+        ap.error(f"--budget {a.budget!r}: must be > 0 s")
+    for name in names:
         print(f"== {name}", flush=True)
-        entry = run_scene(name, docs, a.budget, list(a.overrides))
-        results[name] = entry
+        entry = run_scene(name, docs, a.budget, list(a.overrides), a.clock)
         print(json.dumps({k: v for k, v in entry.items() if k != "traceback"}, indent=1), flush=True)
-        docs.mkdir(parents=True, exist_ok=True)
-        results_path.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+        _merge_results(results_path, name, entry)
     return 0
 
 
