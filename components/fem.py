@@ -270,6 +270,7 @@ class Factorization:
         A = sp.csc_matrix(A)
         self.shape = A.shape
         self.spd = spd
+        self._backend_request = backend
         self.n_factorizations = 1
         #: low-rank updates applied over this object's life, and their summed rank
         self.n_updates = 0
@@ -308,7 +309,7 @@ class Factorization:
         update (CHOLMOD); otherwise a fresh one (numeric refactorisation when the pattern is the same)."""
         A = sp.csc_matrix(A)
         if A.shape != self.shape or not self.updatable:
-            return Factorization(A, spd=self.spd)
+            return Factorization(A, spd=self.spd, backend=self._backend_request)
         delta = (A - self._A).tocsc()
         delta.eliminate_zeros()
         if delta.nnz == 0:
@@ -340,7 +341,7 @@ class Factorization:
             self._updated = False
             _COUNTS["factorizations"] += 1
             return self
-        return Factorization(A, spd=self.spd)
+        return Factorization(A, spd=self.spd, backend=self._backend_request)
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
         """Solve ``A x = b``."""
@@ -363,8 +364,8 @@ class Factorization:
             return x
         self.n_fallbacks += 1
         _COUNTS["fallbacks"] += 1
-        fresh = Factorization(self._A, spd=self.spd)
-        self._chol, self._solve = fresh._chol, fresh._solve
+        fresh = Factorization(self._A, spd=self.spd, backend=self._backend_request)
+        self._chol, self._solve, self._order = fresh._chol, fresh._solve, None
         self.n_factorizations += 1
         self._updated = False
         return np.asarray(self._solve(b)).reshape(np.shape(b))
