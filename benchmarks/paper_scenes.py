@@ -36,8 +36,10 @@ from __future__ import annotations
 
 import argparse
 import fcntl
+import hashlib
 import json
 import sys
+import tempfile
 import time
 import traceback
 from pathlib import Path
@@ -184,7 +186,8 @@ def cost_table(results: dict) -> str:
 def _merge_results(results_path: Path, name: str, entry: dict) -> None:
     """Read-merge-write under an exclusive lock, so parallel ``--scene`` runs keep each other's entries."""
     results_path.parent.mkdir(parents=True, exist_ok=True)
-    with open(results_path.with_suffix(".lock"), "w") as lock:
+    key = hashlib.sha1(str(results_path.resolve()).encode()).hexdigest()[:12]
+    with open(Path(tempfile.gettempdir()) / f"paper-results-{key}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         results = json.loads(results_path.read_text()) if results_path.exists() else {}
         results[name] = entry
