@@ -259,9 +259,10 @@ class Factorization:
 
     :meth:`refreshed` turns it into a factorisation of a changed matrix. With CHOLMOD, a change
     of low rank (a damage update ρ → ρ0 in a few cells) is an exact rank update/downdate of the
-    Cholesky factor (``cholmod_updown``), milliseconds instead of a refactorisation; every
-    solve with an updated factor checks its residual against :data:`UPDATE_RESIDUAL_TOL`,
-    refines once and refactorises if it is still above (counted in ``n_fallbacks``).
+    Cholesky factor (``cholmod_updown``), milliseconds instead of a refactorisation; the first
+    solve after each update checks its residual against :data:`UPDATE_RESIDUAL_TOL`, refines
+    once and refactorises if it is still above (counted in ``n_fallbacks``). Later solves with
+    the same factor skip the check: it would cost a mat-vec per coupling iteration.
     """
 
     def __init__(self, A: sp.spmatrix, *, spd: bool = True, backend: str = "auto") -> None:
@@ -276,7 +277,7 @@ class Factorization:
         self.n_updates = 0
         self.update_rank = 0
         self.n_fallbacks = 0
-        self._updated = False  # the factor is an update: solves check their residual
+        self._updated = False  # the factor was just updated: the next solve checks its residual
         _COUNTS["factorizations"] += 1
         self._solve: Callable[[NDArray[np.float64]], NDArray[np.float64]]
         self.backend = "superlu"
@@ -347,8 +348,9 @@ class Factorization:
         """Solve ``A x = b``."""
         b = np.asarray(b, dtype=float)
         x = np.asarray(self._solve(b)).reshape(np.shape(b))
-        if self._updated:
+        if self._updated:  # once per update: later solves reuse the same, verified factor
             x = self._checked(b, x)
+            self._updated = False
         return x
 
     def _residual(self, b: NDArray[np.float64], x: NDArray[np.float64]) -> float:
