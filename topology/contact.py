@@ -77,6 +77,12 @@ class ContactDidNotSettle(RuntimeError):
     """The open set of the damaged cells still changed after ``max_iterations`` re-solves."""
 
 
+def _insitu(controller: Any) -> Array:
+    """The controller's in-situ stress per cell (xx, yy, xy, zz), zero without one."""
+    s0 = controller._insitu
+    return s0 if s0 is not None else np.zeros((controller.simulation.domain.n_cells, 4))
+
+
 def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool_], radius: float) -> Array:
     """Unit normal of the damaged band at every damaged cell (zero rows for intact cells).
 
@@ -180,10 +186,7 @@ class ContactRule:
     def _state(self, controller: Any) -> tuple[Any, Array, Array, Array]:
         sim = controller.simulation
         mech = sim.mechanics
-        e = mech.get("strain")
-        p = np.asarray(mech.get("pressure"))[sim.domain.mesh.t].mean(axis=0)
-        s0 = controller._insitu if controller._insitu is not None else np.zeros((sim.domain.n_cells, 4))
-        return sim, e, p, s0
+        return sim, mech.get("strain"), controller._cell_pressure(mech.get("pressure")), _insitu(controller)
 
     def wanted_open(self, controller: Any) -> NDArray[np.bool_]:
         """The open set the current (frozen-pressure) state asks for."""
@@ -192,7 +195,7 @@ class ContactRule:
         now = self.open_set(dmg, sim)
         mat, s = sim.material, controller.settings
         radius = self.radius if self.radius is not None else 1.5 * s.delta
-        n = band_normals(sim.domain.centroids, sim.domain.areas, dmg, radius)
+        n = band_normals(sim.domain.centroids, controller._areas(), dmg, radius)
         s_c = normal_component(effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=s0), n) \
             + (1.0 - mat.alpha) * p
         opens = dmg & ~now & (s_c >= 0.0)
@@ -203,8 +206,7 @@ class ContactRule:
         """Intact cells where a new crack would be closed: λ_max(Ce + σ0) + (1 − α_m)p < 0."""
         sim = controller.simulation
         mat = sim.material
-        s0 = controller._insitu if controller._insitu is not None else np.zeros((sim.domain.n_cells, 4))
-        sig = effective_stress(strain, lam=mat.lam, mu=mat.mu, insitu_stress=s0)
+        sig = effective_stress(strain, lam=mat.lam, mu=mat.mu, insitu_stress=_insitu(controller))
         return max_principal(sig) + (1.0 - mat.alpha) * p_cell < 0.0
 
     # -- the iteration ---------------------------------------------------------------------
