@@ -16,8 +16,11 @@ driver (the components' get/set state, and the topology controller in the scene 
 and retried smaller. Steps shrink after topology events (to no less than ``event_dt``) and
 grow where nothing changes (after an event the next step is max(event_dt, event_shrink·Δt),
 so while every step has an event the steps are ``event_dt``); a driver may also reject a
-step that crossed an event so that the event is crossed by a step of ``event_dt``
-(:class:`Verdict`).
+step that crossed an event so that the event is crossed closely (:class:`Verdict`). With
+a topology controller (:func:`topology_verdict`) that rejection happens *before* the
+controller nucleates anything: its read-only forecast says whether, and where inside the
+step, the first nucleation would happen, and the step is retaken to end half an event
+step after it; a step that has nucleated is kept, so no nucleation is ever computed twice.
 
 The coupling needs no more accuracy than the time discretisation delivers. Every step is
 coupled to
@@ -38,12 +41,13 @@ from __future__ import annotations
 import copy
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 
-__all__ = ["AdaptiveSettings", "AdaptiveStepper", "Driver", "SimulationDriver", "StepLog", "Verdict"]
+__all__ = ["AdaptiveSettings", "AdaptiveStepper", "Driver", "SimulationDriver", "StepLog", "Verdict",
+           "topology_verdict"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -126,7 +130,8 @@ class Verdict:
     ``events``: what happened after the step (topology events); a non-empty list shrinks
     the next step. ``retry_dt``: reject the step and retry with this Δt (an event was
     crossed by too large a step). ``cap_dt`` / ``cap_window``: after the retry, no step that
-    starts in the window ``[from, until)`` is larger than ``cap_dt`` (until an event).
+    starts in the window ``[from, until)`` is larger than ``cap_dt``, and a step that starts
+    before it ends at ``from`` at the latest (or is ``cap_dt``).
     """
 
     events: tuple[Any, ...] = ()
@@ -164,6 +169,50 @@ class SimulationDriver:
     def after_step(self, report: Any) -> Verdict:
         hit = self.on_step is not None and self.on_step(self.sim, report)
         return Verdict(events=(True,) if hit else ())
+
+
+def topology_verdict(controller: Any, report: Any, settings: AdaptiveSettings | None,
+                     nucleate: Callable[[], tuple[Any, ...]]) -> Verdict:
+    """Verdict on an accepted step of a run with a topology controller; ``nucleate()`` runs it.
+
+    Before the first nucleation a step larger than ``event_dt`` first asks the controller's
+    read-only :meth:`~topology.controller.TopologyController.nucleation_forecast` whether it
+    would nucleate. If it would, and its onset t_c lies more than an event step before the
+    end, the step is rejected *before* anything nucleates and retaken to end at
+    ``t_c + event_dt/2`` (the onset crossed by half an event step, the p_c resolution the
+    accuracy asks for; no step starting in the next two event steps is larger than
+    ``event_dt``). Otherwise the controller runs and its events are kept: a step that has
+    nucleated is never rolled back for its events, so no nucleation is computed twice.
+
+    A controller without a forecast is asked after it nucleated: then the step is rolled
+    back with its nucleations and retaken the same way (or by ``event_shrink``·Δt if the
+    onset was not located inside the step).
+    """
+    ev = None if settings is None else settings.event_step
+    first = (ev is not None and report.dt > ev * (1 + 1e-9)
+             and getattr(controller, "critical_pressure", 1.0) is None)
+    forecast = getattr(controller, "nucleation_forecast", None)
+    if first and forecast is not None:
+        f = forecast()
+        if f is not None and report.time - f.time > ev:  # crossed by more than an event step
+            return _land_after(report, f.time, ev)
+        return Verdict(events=nucleate())
+    events = nucleate()
+    if not (first and getattr(controller, "critical_pressure", None) is not None):
+        return Verdict(events=events)
+    t_c = float(getattr(controller, "nucleation_time", None) or report.time)
+    if report.time - t_c > ev:
+        return replace(_land_after(report, t_c, ev), events=events)
+    if t_c >= report.time - 1e-9 * report.dt:  # not located inside the step: shrink it
+        return Verdict(events=events, retry_dt=max(ev, settings.event_shrink * report.dt))
+    return Verdict(events=events)
+
+
+def _land_after(report: Any, t_c: float, ev: float) -> Verdict:
+    """Retake the step to end at ``t_c + ev/2``; steps in the two event steps after are ≤ ev."""
+    t0 = report.time - report.dt
+    land = max(t_c + 0.5 * ev, t0 + ev)
+    return Verdict(retry_dt=land - t0, cap_dt=ev, cap_window=(land, land + 2 * ev))
 
 
 def save_simulation(sim: Any) -> dict[str, Any]:
@@ -315,7 +364,6 @@ class AdaptiveStepper:
         st.last = (err, dt) if err > 0 else None
         st.dt = float(np.clip(dt * fac, s.dt_min, s.dt_max))
         if verdict.events:
-            st.cap_dt, st.cap_window = None, (math.inf, -math.inf)
             self.notify_event()
 
     def run(self, t_end: float, on_step: Callable[[Any, Any], bool | None] | None = None,

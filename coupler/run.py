@@ -41,7 +41,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .adaptive import AdaptiveStepper, Verdict, reached, restore_simulation, save_simulation, stops_between
+from .adaptive import (
+    AdaptiveStepper,
+    Verdict,
+    reached,
+    restore_simulation,
+    save_simulation,
+    stops_between,
+    topology_verdict,
+)
 from .api import Simulation
 from .build import (
     Components,
@@ -527,22 +535,14 @@ class _RunDriver:
         ctl = self.runner.controller
         if ctl is None:
             return Verdict()
-        first = getattr(ctl, "critical_pressure", None) is None
-        events = tuple(ctl.after_step(self.runner.sim, report) or ())
-        self.runner._follow_controller()
-        first = first and getattr(ctl, "critical_pressure", None) is not None
-        ev = self.runner.stepper.s.event_step if self.runner.stepper is not None else report.dt
-        if not (first and report.dt > ev * (1 + 1e-9)):
-            return Verdict(events=events)
-        # the first nucleation was crossed by a large step: land half an event step before the
-        # onset the controller located inside the step, then cross it with event_dt
-        t0 = report.time - report.dt
-        t_c = float(getattr(ctl, "nucleation_time", None) or report.time)
-        lead = t_c - t0 - 0.5 * ev
-        retry = lead if lead > 0.5 * ev else ev
-        if retry > 0.9 * report.dt:  # onset not located inside the step: shrink it
-            retry = self.runner.stepper.s.event_shrink * report.dt if self.runner.stepper is not None else ev
-        return Verdict(events=events, retry_dt=retry, cap_dt=ev, cap_window=(t_c - 0.5 * ev, t_c + 2 * ev))
+
+        def nucleate() -> tuple[Any, ...]:
+            events = tuple(ctl.after_step(self.runner.sim, report) or ())
+            self.runner._follow_controller()
+            return events
+
+        stepper = self.runner.stepper
+        return topology_verdict(ctl, report, None if stepper is None else stepper.s, nucleate)
 
 
 def _opt_float(x: Any) -> float | None:

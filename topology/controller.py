@@ -77,6 +77,7 @@ __all__ = [
     "CALIBRATION_C",
     "ControllerState",
     "NucleationEvent",
+    "NucleationForecast",
     "RefinementSettings",
     "TopologyController",
     "TopologySettings",
@@ -952,6 +953,59 @@ class TopologyController:
             "mesh_history": [{"time_s": t, "cells": n, "damaged_length_m": ell}
                              for t, n, ell in self.mesh_history],
         }
+
+    # -- read-only forecast (for the adaptive stepper) ----------------------------------------
+    def nucleation_forecast(self) -> NucleationForecast | None:
+        """Would :meth:`after_step` nucleate at the state just reached? Changes nothing.
+
+        Evaluates D_T F on the current fields with the gates :meth:`topological_derivative`
+        applies (ω excluded; the unilateral and contact gates), before any refinement or
+        contact update, and compares |ω*| with A_n. If it would nucleate, the onset inside
+        the step is located from the quadratic dependence of D_T on the load along the
+        step, as :meth:`after_step` does for the first nucleation (s = 1 when the
+        start-of-step state is not on the current mesh). Returns None if nothing would
+        nucleate.
+        """
+        td = self.topological_derivative()
+        cached = getattr(self, "_areas_cache", None)  # read the cache of _areas(), never fill it
+        areas = cached[1] if cached is not None and cached[0] is self.simulation.domain else \
+            self.simulation.domain.areas
+        if _area_of(td < 0, areas) < self.settings.nucleation_area:
+            return None
+        prev, mech = self._prev, self.simulation.mechanics
+        e1, p1 = mech.get("strain"), self._cell_pressure(mech.get("pressure"))
+        s_star: float | None = 1.0
+        if prev.get("on_mesh", True) and np.shape(prev["strain"]) == e1.shape:
+            e0, p0 = prev["strain"], prev["pressure"]
+            vals = [self._td(e0 + s * (e1 - e0), p0 + s * (p1 - p0)) for s in (0.0, 1.0, 2.0)]
+            gate = None
+            if self.settings.unilateral:
+                tr0, tr1 = e0[:, 0] + e0[:, 1], e1[:, 0] + e1[:, 1]
+                gate = (tr0, tr1 - tr0)
+            s_star = critical_load_factor(fit_quadratic([0.0, 1.0, 2.0], vals), self.kappa, areas,
+                                          self.settings.nucleation_area, exclude=~np.isfinite(td) | self._damage,
+                                          gate=gate)
+        s = 1.0 if s_star is None else float(s_star)
+        t0, t1 = float(prev["time"]), float(self.simulation.time)
+        w0, w1 = float(prev["well_pressure"]), self._well_pressure(t1)
+        return NucleationForecast(load_factor=s, time=t0 + s * (t1 - t0), well_pressure=w0 + s * (w1 - w0),
+                                  critical_area=_area_of(td < 0, areas), first=self.critical_pressure is None)
+
+
+@dataclass(frozen=True, kw_only=True)
+class NucleationForecast:
+    """What :meth:`TopologyController.nucleation_forecast` predicts for the step just taken."""
+
+    #: onset s ∈ [0, 1] along the step (1: at its end, or not located inside it) [-]
+    load_factor: float
+    #: onset time t0 + s (t1 − t0) [s]
+    time: float
+    #: well pressure p̄ at the onset [Pa]
+    well_pressure: float
+    #: |ω*| = |{D_T F < 0}| at the end of the step [m^2]
+    critical_area: float
+    #: no nucleation has happened yet (the onset would be the critical pressure)
+    first: bool
 
 
 def _state_at(state: Any, time: float) -> Any:
