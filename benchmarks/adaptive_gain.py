@@ -4,6 +4,8 @@ Usage::
 
     python benchmarks/adaptive_gain.py [--only consolidation|topology] [--repeats 3] [--docs docs]
     python benchmarks/adaptive_gain.py --docs docs --merge OTHER/adaptivity.json   # only merge and render
+    python benchmarks/adaptive_gain.py --only topology --topology insitu_uniaxial --accuracies 1e-2 3e-2
+    python benchmarks/adaptive_gain.py --docs docs --fresh --merge A/adaptivity.json B/adaptivity.json
 
 Every run goes through ``coupler.run.run`` (the path of ``tdfrac run``) and is measured by
 its steps, coupled solves (rejected adaptive steps included), coupling iterations (all
@@ -16,11 +18,13 @@ solves), wall time and CPU time (``time.process_time``), and
   runs of N steps and adaptive runs at accuracy 1e-2 … 1e-4. ``steps at equal error`` is the
   N a fixed run needs for the adaptive run's error, interpolated log-log between the fixed
   runs (backward Euler: error ∝ 1/N);
-* **topology scenes** (the seed's §6.1 uniaxial and biaxial examples and the Griffith
-  pressurised crack): critical pressure and damaged area at a horizon that covers the first
-  nucleation and early propagation (§6.1: 1.8 h of the 24 h, with p_c at ≈ 1.5 h; Griffith:
-  19.3 s, p_c at ≈ 19.15 s), for the paper's fixed steps (Δt = 24 h/200 = 432 s; Griffith
-  1 s), a fixed run with 4× smaller steps, and adaptive runs.
+* **topology scenes** (the seed's §6.1 uniaxial and biaxial examples, §6.2 stratified case 1
+  and the Griffith pressurised crack): critical pressure, nucleated area and the CPU time to
+  the first nucleation and in all, at a horizon that covers the first nucleation and early
+  propagation (§6.1: 1.8 h of the 24 h, with p_c at ≈ 1.5 h; §6.2: 45 paper steps, first
+  nucleation in step 42; Griffith: 19.3 s, p_c at ≈ 19.15 s), for the paper's fixed steps
+  (Δt = 24 h/200 = 432 s; Griffith 1 s) divided by 1, 4 and 16 (``--divisors``; §6.2: 1 and
+  4), and adaptive runs (``--accuracies``). The finest fixed run is the reference.
 
 Writes ``<docs>/adaptivity.csv`` and ``<docs>/adaptivity.json`` (merged per group, so the
 two groups can be run separately) and renders ``<docs>/adaptivity.md`` from the JSON.
@@ -53,7 +57,7 @@ from coupler.run import load_scene, run  # noqa: E402
 SCENES = ROOT / "scenes"
 QUIET = ["output.figures=false", "output.checkpoint_every=0"]
 ACCURACIES = ("1e-2", "1e-3", "1e-4")
-TOPO_ACCURACIES = ("1e-2", "1e-3")
+TOPO_ACCURACIES = ("1e-2",)
 
 
 # ---------------------------------------------------------------------------------------
@@ -116,12 +120,16 @@ def _max_error(out: Path, prob) -> float:
     return worst
 
 
-def _timed_run(scene, out: Path, repeats: int) -> tuple[dict, float, float]:
+def _timed_run(scene, out: Path, repeats: int, trace: list | None = None) -> tuple[dict, float, float]:
+    """Median wall and CPU time of ``repeats`` runs; ``trace`` gets (t, CPU so far) per step of the last."""
     walls, cpus, summary = [], [], None
     for i in range(repeats):
         d = out / f"r{i}"
         w, c = time.perf_counter(), time.process_time()
-        summary = run(scene, d).summary
+        if trace is not None:
+            trace.clear()
+        progress = None if trace is None else (lambda p, c=c: trace.append((p.time, time.process_time() - c)))
+        summary = run(scene, d, progress=progress).summary
         walls.append(time.perf_counter() - w)
         cpus.append(time.process_time() - c)
     return summary, statistics.median(walls), statistics.median(cpus)
@@ -175,31 +183,52 @@ TOPOLOGY = {
     "insitu_uniaxial": {"horizon": 1.8 * 3600, "dt": 432.0},
     "pressurized_crack": {"horizon": 19.3, "dt": 1.0},
     "insitu_biaxial": {"horizon": 1.8 * 3600, "dt": 432.0},
+    # §6.2 case 1: the first nucleation is at the end of the paper's step 42 (5.04 h); 3 steps more
+    # (Δt/16 would be 720 steps: the Δt/4 run is its reference)
+    "stratified_case1": {"horizon": 45 * 432.0, "dt": 432.0, "divisors": (1, 4)},
 }
+#: fixed step divisors (1: the paper's step; the largest is the reference for p_c and damage)
+FIXED_DIVISORS = (1, 4, 16)
 
 
-def topology(name: str, tmp: Path, save=None, only: str | None = None) -> list[dict]:
+def topology_settings(horizon: float, dt: float, divisors, accuracies) -> list[tuple[str, list[str]]]:
+    """(label, overrides) of the fixed runs (paper Δt / k) and the adaptive runs."""
+    out = [("fixed paper Δt" if k == 1 else f"fixed paper Δt/{k}", [f"time.steps={round(k * horizon / dt)}"])
+           for k in divisors]
+    first = f"time.steps={round(horizon / dt)}"  # the adaptive runs start with the paper's step
+    return out + [(f"adaptive {acc}", ["time.adaptive=true", f"time.accuracy={acc}", first]) for acc in accuracies]
+
+
+def _cpu_to(trace: list, t: float | None) -> float | None:
+    """CPU time [s] at the end of the first step that reached ``t`` (the first nucleation)."""
+    if t is None:
+        return None
+    return next((c for tt, c in trace if tt >= t - 1e-9), None)
+
+
+def topology(name: str, tmp: Path, save=None, only: str | None = None, divisors=FIXED_DIVISORS,
+             accuracies=TOPO_ACCURACIES) -> list[dict]:
     spec = TOPOLOGY[name]
     horizon, dt = spec["horizon"], spec["dt"]
     base = [*QUIET, "output.vtu=false", f"time.end={horizon!r}"]
-    settings = [("fixed paper Δt", [f"time.steps={round(horizon / dt)}"]),
-                ("fixed paper Δt/4", [f"time.steps={round(4 * horizon / dt)}"])]
-    first = f"time.steps={round(horizon / dt)}"  # the adaptive runs start with the paper's step
-    settings += [(f"adaptive {acc}", ["time.adaptive=true", f"time.accuracy={acc}", first]) for acc in TOPO_ACCURACIES]
     rows = []
-    for label, over in settings:
+    divisors = [k for k in divisors if k in spec.get("divisors", divisors)]
+    for label, over in topology_settings(horizon, dt, divisors, accuracies):
         if only is not None and not label.startswith(only):
             continue
         scene = load_scene(SCENES / f"{name}.toml", [*base, *over])
         out = tmp / f"{name}_{len(rows)}"
-        s, wall, cpu = _timed_run(scene, out, 1)
+        trace: list = []
+        s, wall, cpu = _timed_run(scene, out, 1, trace)
         topo = s.get("topology", {})
         rows.append(_row(name, label, s, wall, cpu, horizon_s=horizon,
                          critical_pressure_Pa=s["critical_pressure_Pa"], nucleation_time_s=s["nucleation_time_s"],
                          damaged_area_m2=s["damaged_area_m2"], events=s["events"],
                          refinements=topo.get("refinements"), cells=topo.get("mesh_cells"),
-                         event_dt_s=s.get("adaptive", {}).get("settings", {}).get("event_dt")))
-        print(rows[-1], flush=True)
+                         cpu_to_nucleation_s=_cpu_to(trace, s["nucleation_time_s"]),
+                         event_dt_s=s.get("adaptive", {}).get("settings", {}).get("event_dt"),
+                         damage_history=[(h["time_s"], h["damaged_length_m"]) for h in topo.get("mesh_history", [])]))
+        print({k: v for k, v in rows[-1].items() if k != "damage_history"}, flush=True)
         if save is not None:
             save(rows)
     return rows
@@ -209,14 +238,21 @@ def topology(name: str, tmp: Path, save=None, only: str | None = None) -> list[d
 # Outputs
 # ---------------------------------------------------------------------------------------
 COLUMNS = ("problem", "setting", "steps", "solves", "rejected", "coupling_iterations", "wall_s", "cpu_s",
-           "max_error", "steps_at_equal_error", "critical_pressure_Pa", "damaged_area_m2", "events",
-           "nucleation_time_s", "dt_min_s", "dt_max_s", "event_dt_s", "horizon_s", "refinements", "cells")
+           "max_error", "steps_at_equal_error", "critical_pressure_Pa", "damaged_area_m2", "nucleated_area_m2",
+           "events", "nucleation_time_s", "cpu_to_nucleation_s", "dt_min_s", "dt_max_s", "event_dt_s", "horizon_s",
+           "refinements", "cells")
 
 
 def machine() -> str:
     import os
 
-    return f"{platform.machine()}, {os.cpu_count()} cores (shared), Python {platform.python_version()}"
+    try:
+        import sksparse  # noqa: F401
+
+        solver = "CHOLMOD (scikit-sparse) for the SPD mechanics solves"
+    except ImportError:
+        solver = "SuperLU only"
+    return f"{platform.machine()}, {os.cpu_count()} cores (shared), Python {platform.python_version()}, {solver}"
 
 
 def write_csv(rows: list[dict], path: Path) -> None:
@@ -244,9 +280,20 @@ def consolidation_table(rows: list[dict], problem: str) -> str:
     return head + "\n".join(lines)
 
 
+def _nucleated(r: dict) -> float | None:
+    """|ω \\ ω0| at the horizon [m²]: the damaged area less the initial fault (from the damage history)."""
+    if "nucleated_area_m2" in r:
+        return r["nucleated_area_m2"]
+    hist = r.get("damage_history") or []
+    if r.get("damaged_area_m2") is None or not hist or not hist[-1][1]:
+        return None
+    return r["damaged_area_m2"] * (1 - hist[0][1] / hist[-1][1])
+
+
 def topology_table(rows: list[dict], problem: str) -> str:
-    head = ("| setting | steps | solves (rejected) | smallest / largest Δt [s] | wall [s] | CPU [s] | p_c [MPa] "
-            "| damaged area [m²] | events |\n|---|---|---|---|---|---|---|---|---|\n")
+    head = ("| setting | steps | solves (rejected) | smallest / largest Δt [s] | CPU to p_c [s] | CPU [s] "
+            "| wall [s] | p_c [MPa] | nucleated area [m²] | events | refinements |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|\n")
     lines = []
     for r in rows:
         if r["problem"] != problem:
@@ -256,8 +303,9 @@ def topology_table(rows: list[dict], problem: str) -> str:
         label = (f"fixed Δt = {r['horizon_s'] / r['steps']:.4g} s" if r["setting"].startswith("fixed")
                  else f"{r['setting']} (event_dt = {_fmt(r.get('event_dt_s'))} s)")
         lines.append(f"| {label} | {r['steps']} | {r['solves']} ({r['rejected']}) | {dts} | "
-                     f"{_fmt(r['wall_s'])} | {_fmt(r['cpu_s'])} | {_fmt(pc, 5)} | {_fmt(r['damaged_area_m2'], 4)} | "
-                     f"{r['events']} |")
+                     f"{_fmt(r.get('cpu_to_nucleation_s'))} | {_fmt(r['cpu_s'])} | {_fmt(r['wall_s'])} | "
+                     f"{_fmt(pc, 5)} | "
+                     f"{_fmt(_nucleated(r), 4)} | {r['events']} | {_fmt(r.get('refinements'))} |")
     return head + "\n".join(lines)
 
 
@@ -304,19 +352,51 @@ def consolidation_reading(rows: list[dict], problem: str) -> list[str]:
     return out
 
 
+def _reference(mine: list[dict]) -> dict | None:
+    """The fixed run with the smallest step: the reference for p_c and damage."""
+    fixed = [r for r in mine if r["setting"].startswith("fixed")]
+    return min(fixed, key=lambda r: r["horizon_s"] / r["steps"], default=None)
+
+
 def topology_reading(rows: list[dict], problem: str) -> list[str]:
+    """p_c and nucleated area against the finest fixed run, with the solves and CPU they cost."""
     mine = [r for r in rows if r["problem"] == problem]
-    ref = next((r for r in mine if r["setting"] == "fixed paper Δt/4"), None)
+    ref = _reference(mine)
+    if ref is None or ref["critical_pressure_Pa"] is None or not _nucleated(ref):
+        return []
+    dt_ref = ref["horizon_s"] / ref["steps"]
     out = []
     for r in mine:
-        if ref is None or r is ref or r["critical_pressure_Pa"] is None or ref["critical_pressure_Pa"] is None:
+        if r is ref or r["critical_pressure_Pa"] is None or _nucleated(r) is None:
             continue
         dpc = r["critical_pressure_Pa"] / ref["critical_pressure_Pa"] - 1
-        da = r["damaged_area_m2"] / ref["damaged_area_m2"] - 1
-        label = r["setting"] if r["setting"].startswith("adaptive") else "fixed paper Δt"
-        out.append(f"* {problem}, {label}: p_c {100 * dpc:+.2g} % and damaged area {100 * da:+.2g} % from the "
-                   f"Δt/4 run, with {r['solves']} solves against {ref['solves']} and {r['cpu_s']:.3g} s CPU against "
-                   f"{ref['cpu_s']:.3g} s.")
+        da = _nucleated(r) / _nucleated(ref) - 1
+        label = r["setting"] if r["setting"].startswith("adaptive") else \
+            f"fixed Δt = {r['horizon_s'] / r['steps']:.4g} s"
+        out.append(f"* {problem}, {label}: p_c {100 * dpc:+.2g} % and nucleated area {100 * da:+.2g} % from the "
+                   f"Δt = {dt_ref:.4g} s run, with {r['solves']} solves against {ref['solves']}, "
+                   f"{_fmt(r.get('cpu_to_nucleation_s'))} s CPU to p_c against "
+                   f"{_fmt(ref.get('cpu_to_nucleation_s'))} s "
+                   f"and {r['cpu_s']:.3g} s CPU in all against {ref['cpu_s']:.3g} s.")
+    return out
+
+
+def equal_damage_reading(rows: list[dict], problem: str) -> list[str]:
+    """Each adaptive run against the fixed run closest to it in nucleated area: solves and CPU."""
+    mine = [r for r in rows if r["problem"] == problem and _nucleated(r)]
+    fixed = [r for r in mine if r["setting"].startswith("fixed")]
+    out = []
+    for r in mine:
+        if not r["setting"].startswith("adaptive") or not fixed:
+            continue
+        f = min(fixed, key=lambda x: abs(_nucleated(x) / _nucleated(r) - 1))
+        da = _nucleated(r) / _nucleated(f) - 1
+        out.append(f"* {problem}, {r['setting']} against the fixed run closest in damage (Δt = "
+                   f"{f['horizon_s'] / f['steps']:.4g} s, nucleated area {100 * da:+.2g} %, "
+                   f"p_c {100 * (r['critical_pressure_Pa'] / f['critical_pressure_Pa'] - 1):+.2g} %): "
+                   f"solves fixed/adaptive {f['solves'] / r['solves']:.1f}, CPU fixed/adaptive "
+                   f"{f['cpu_s'] / r['cpu_s']:.2f} ({f['cpu_s']:.3g} s against {r['cpu_s']:.3g} s); CPU to p_c "
+                   f"{_fmt(f.get('cpu_to_nucleation_s'))} s against {_fmt(r.get('cpu_to_nucleation_s'))} s.")
     return out
 
 
@@ -327,6 +407,9 @@ def reading(rows: list[dict]) -> str:
     lines.append("")
     for p in TOPOLOGY:
         lines += topology_reading(rows, p)
+    lines += ["", "At equal damage (a ratio fixed/adaptive above 1 is a gain of the adaptive run):", ""]
+    for p in TOPOLOGY:
+        lines += equal_damage_reading(rows, p)
     return "\n".join(lines) + "\n" + DOC_READING
 
 
@@ -334,7 +417,7 @@ DOC_HEAD = """# Adaptive time stepping: what it gains
 
 Generated by `benchmarks/adaptive_gain.py` (machine: {machine}; timings are medians of the
 repeats for Terzaghi and Mandel, one run for the topology scenes; the machine is shared by
-six engineers, so walls are noisy and CPU times are given beside them). Every run is
+four engineers, so walls are noisy and CPU times, `time.process_time()`, are given beside them). Every run is
 `coupler.run.run`, the path of `tdfrac run`. Table data: `adaptivity.csv`, `adaptivity.json`.
 
 ## The scene keys
@@ -354,11 +437,16 @@ is `Δt·min(2, max(0.2, 0.9·√(accuracy/e)))`); the coupling tolerance of eve
 `rel_tol = max(coupling.rel_tol, 0.1·min(accuracy, ê))` with `ê` the local error predicted
 for that step; and the step `event_dt = accuracy·p_ref/|rate|` that crosses the first
 nucleation (the time in which the ramp moves p̄ by accuracy·p_ref, the p_c resolution the
-accuracy asks for). A step that crosses the first nucleation with Δt > event_dt is rolled back
-with the topology controller and retaken so that it ends half an event step before the
-onset the controller located inside the step; the onset is then crossed by event_dt; after
-every event the next step is max(event_dt, Δt/4) and the error estimate restarts, so steps
-that each have an event (propagation) are event_dt.
+accuracy asks for). Before the first nucleation, a step larger than event_dt asks the
+controller's read-only `nucleation_forecast()` whether it would nucleate (D_T F on the
+step's end state with the controller's gates, against the nucleation area) and where inside
+the step the onset lies (the quadratic dependence of D_T on the load); if the step overshoots
+the onset by more than event_dt it is rolled back *before* anything nucleates and retaken to
+end event_dt/2 after the onset. A step that has nucleated is kept, and a step rejected for its
+time error is rejected before the controller runs, so no nucleation (with its re-solve and
+refinement) is ever computed twice. After every event the next step is max(event_dt, Δt/4)
+and the error estimate restarts, so steps that each have an event (propagation) are
+event_dt; between events the error estimate lets them grow.
 
 ## Consolidation against the exact solutions
 
@@ -372,18 +460,21 @@ method under local error control grows like √accuracy (the number of steps gro
 
 TOPO_HEAD = """## Topology scenes: critical pressure and damage
 
-The full 200-step runs are being sped up separately, so these use a horizon that covers the
-first nucleation and early propagation: 1.8 h of the seed's §6.1 examples (p_c at ≈ 1.5 h)
-and 19.3 s of the Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δt = 24 h/200 =
-432 s (Griffith: 1 s). The adaptive runs' pressure scale is |p̄(horizon)| (the ramp has not
-reached its 8 MPa cap), which sets their event_dt; the controller locates p_c *inside* a step from the quadratic
-dependence of D_T on the load, so the fixed p_c is already much better than r·Δt. The §6.2
-stratified cases are left out: they nucleate at 0.73 h and then cost 100–900 s per step
-(docs/paper-reproduction.md), more than this benchmark's budget on the shared machine.
-The fault is the stadium of `fault.shape` for the mesh, the damaged band and the
-controller alike (one definition since this change; before it the runner's initial damage
-was the rectangle, which is what docs/paper-reproduction.md's p_c values were computed with).
-The reference for "equal p_c and damage" is the fixed run with a quarter of the paper's step.
+Horizons that cover the first nucleation and early propagation: 1.8 h of the seed's §6.1
+examples (p_c at ≈ 1.5 h, 1000 s of propagation after it), 45 paper steps (5.4 h) of the
+§6.2 stratified case 1 (its first nucleation is inside the paper's step 42, then 3 steps of
+propagation; the contact rule of `insitu_stress.follows_damage = "open"`) and 19.3 s of the
+Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δt = 24 h/200 = 432 s (Griffith:
+1 s); the fixed runs divide it by 1, 4 and 16 (§6.2: 1 and 4), and the finest fixed run is
+the reference for p_c and damage. The adaptive runs start with the paper's step; their
+pressure scale is |p̄(horizon)| (the ramp has not reached its 8 MPa cap), which sets their
+event_dt. The controller locates p_c *inside* a step from the quadratic dependence of D_T
+on the load, so every setting's p_c is much better than r·Δt. Damage is compared as the
+nucleated area |ω \\ ω0| at the horizon (the damaged area less the initial fault). "CPU to
+p_c" is the CPU time at the end of the first accepted step past the located onset (the
+scene build included); "CPU" is the whole run. One run per setting (a topology run is
+minutes); the machine was loaded by the other engineers' jobs during these runs (1-minute
+load average 4–8 on the 2 cores), which inflates wall times far more than CPU times.
 """
 
 DOC_READING = """
@@ -397,26 +488,44 @@ What to pick:
   follows the accuracy, so the split also iterates fewer times per step than at the fixed
   1e-10 (iterations per solve in the tables); where the mesh error dominates (Mandel on the
   shipped 2 m mesh, ≈ 1.3 %), accuracies tighter than 1e-3 buy almost nothing.
-* **Topology scenes** (bullets above): the controller locates p_c *inside* a step, so
-  p_c hardly depends on the steps — every setting agrees to a fraction of a per cent —
-  while the damaged area at the horizon does: on the §6.1 uniaxial scene it grows as the
-  steps shrink (fixed 432 s, fixed 108 s, adaptive 1e-2, adaptive 1e-3: see the table), so
-  even the Δt/4 run is not converged in damage, and the adaptive 1e-2 run (28 solves) is
-  closer to the finest run than Δt/4 (60 solves). The cost is in the nucleations (a
-  mechanics re-solve each) and the refinements, not in the coupled solves, so fewer solves
-  do not mean less CPU here: a step that crosses the first nucleation is computed twice
-  (once to locate the onset, then again after the rollback), a rejected propagation step
-  repeats its nucleations, and at 1e-3 the event_dt of 6.5 s makes the propagation cost
-  283 solves. What to pick: for p_c alone, fixed paper steps (the cheapest); for damage
-  during early propagation, `adaptive = true` at `accuracy = 1e-2`, which gets closest to
-  the finest run for fewer solves than Δt/4 but 1.4× its CPU in this implementation;
-  1e-3 only to check convergence. The lever for a real gain is a controller query "would
-  this state nucleate?" that does not nucleate, so that the onset can be found without the
-  discarded nucleation pass.
-* The Griffith scene (41 k cells) is the extreme case: nearly all of its cost is the
-  nucleation step and its refinement, so adaptive steps cost 3–6× the CPU at equal p_c;
-  its damage after p_c is not comparable between step sizes because the scene caps the
-  nucleations per step (`max_inner_iterations = 10`), so smaller steps grow more crack.
+* **Topology scenes, damage during propagation** (the equal-damage bullets): here the
+  damage is what depends on the step — the crack grows at frozen pressure inside a step and
+  the fluid reaches the new cells only in the next one, so the nucleated area at the
+  horizon grows as the steps shrink (the fixed rows) — and the adaptive runs pay. At
+  `accuracy = 1e-2` the §6.1 runs reproduce the nucleated area of the finest fixed run
+  (Δt/16) to 0.1 % with a tenth or less of its solves and less CPU (ratios above); at 3e-2
+  they match the Δt/4 run at about its CPU. The §6.2 case 1 at 1e-2 grows more damage than
+  its Δt/4 run (closer to converged, by the §6.1 trend) for less CPU. The cost of a
+  propagation step is the re-factorisation of the block system after the damage changed,
+  the nucleations (a mechanics re-solve each) and the refinements (a rebuild each); the
+  last two are set by the damage grown, not by the steps, so the gain is bounded by the
+  propagation steps saved: fewer than uniform steps need, because the error control takes
+  large steps up to the onset and event_dt = accuracy·p_ref/rate steps after it. Nothing
+  is computed twice: the step that crosses the onset is rejected on the controller's
+  forecast before it nucleates (the `rejected` column counts these and the error
+  rejections, which also happen before the controller runs), where the previous
+  implementation nucleated, refined, rolled back and repeated. That pass was a few seconds
+  of CPU on these scenes, a small part of their cost: the earlier reading of "no gain" came
+  mostly from comparing with the Δt/4 run, whose damage is not converged (the Δt/16 rows),
+  and from slower solvers at the time.
+* **Topology scenes, critical pressure alone**: no gain, and none to be had. The controller
+  locates p_c inside a step, so every setting agrees to a fraction of a per cent (§6.1:
+  ≤ 0.25 %) and the paper's step is already as accurate as the finest; with fixed steps the
+  block system is factorised once and every step before the onset is a cheap solve, while
+  each adaptive step of a new size refactorises it, so a fixed step (the paper's or Δt/4)
+  reaches p_c for less CPU than the adaptive runs on §6.1 and the Griffith scene. On §6.2
+  case 1, where the fixed runs only resolve p_c to their step (with the contact rule the
+  controller does not locate this onset inside the step: p_c = p̄ at the end of the step,
+  3.36 MPa at both Δt), the adaptive runs end their crossing step within event_dt of the
+  onset their forecast locates, and reach it with less CPU than either fixed run.
+  What to pick for p_c alone: the fixed paper steps.
+* The Griffith scene (4e4 cells) is the extreme case: nearly all of its cost is the
+  nucleation step and its refinement, so adaptive steps cost 1.1–1.7× the CPU at equal p_c
+  and damage; its damage after p_c is not comparable between step sizes because the scene
+  caps the nucleations per step (`max_inner_iterations = 10`).
+* The next lever (not implemented): keep the step size on a ladder (change it only by
+  factors of 2) so that the block factorisation is reused between changes, as the fixed
+  runs reuse theirs; it would take the adaptive cost to p_c down to the fixed one.
 """
 
 
@@ -427,14 +536,24 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--settings", choices=("fixed", "adaptive"), default=None,
                     help="topology scenes: run only the fixed or only the adaptive settings")
+    ap.add_argument("--divisors", type=int, nargs="*", default=list(FIXED_DIVISORS),
+                    help="topology scenes: fixed runs with the paper's step divided by these")
+    ap.add_argument("--accuracies", nargs="*", default=list(TOPO_ACCURACIES),
+                    help="topology scenes: accuracies of the adaptive runs")
+    ap.add_argument("--fresh", action="store_true",
+                    help="drop the stored rows of the topology scenes run (or merged) now: results of older code")
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
-    ap.add_argument("--merge", type=Path, nargs="*", default=[],
+    ap.add_argument("--merge", type=Path, nargs="*", default=None,
                     help="adaptivity.json files of separate runs (e.g. --only topology elsewhere) to merge in")
     args = ap.parse_args(argv)
     jpath = args.docs / "adaptivity.json"
     data = json.loads(jpath.read_text()) if jpath.exists() else {"rows": []}
     def save(rows: list[dict]) -> None:
         """Merge finished rows (per problem) and rewrite the JSON, CSV and Markdown."""
+        for r in rows:  # keep the nucleated area, not the per-step damage history it comes from
+            if "damage_history" in r:
+                r["nucleated_area_m2"] = _nucleated(r)
+                del r["damage_history"]
         done = {(r["problem"], r["setting"]) for r in rows}
         data["rows"] = [r for r in data["rows"] if (r["problem"], r["setting"]) not in done] + rows
         order = ["terzaghi", "mandel", *TOPOLOGY]
@@ -444,10 +563,14 @@ def main(argv: list[str] | None = None) -> None:
         write_csv(data["rows"], args.docs / "adaptivity.csv")
         render(data, args.docs / "adaptivity.md")
 
-    for other in args.merge:
+    for other in args.merge or ():
         rows = json.loads(other.read_text())["rows"]
+        if args.fresh:  # the merged problems replace every stored row of theirs
+            data["rows"] = [r for r in data["rows"] if r["problem"] not in {x["problem"] for x in rows}]
         save(rows)
-    if args.merge:
+    if args.merge is not None:  # merge and render only (also with no files: re-render the JSON)
+        if not args.merge:
+            save([])
         return
     with tempfile.TemporaryDirectory() as tmpdir:
         tmp = Path(tmpdir)
@@ -457,7 +580,9 @@ def main(argv: list[str] | None = None) -> None:
                 print(f"{prob['name']} done", flush=True)
         if args.only in (None, "topology"):
             for name in args.topology:
-                topology(name, tmp, save, args.settings)
+                if args.fresh:
+                    data["rows"] = [r for r in data["rows"] if r["problem"] != name]
+                topology(name, tmp, save, args.settings, args.divisors, args.accuracies)
 
 
 if __name__ == "__main__":

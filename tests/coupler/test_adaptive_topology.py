@@ -76,10 +76,12 @@ def test_forecast_is_side_effect_free_and_predicts_the_located_onset(stepped):
     f = ctl.nucleation_forecast()
     after = _snapshot(ctl)
     assert _same(before, after)  # deep compare: controller attributes, component states, inputs
-    assert f is not None and f.first
+    assert f is not None
+    assert f.first
     assert 0 < f.load_factor < 1  # the onset lies inside the step
     events = ctl.after_step(ctl.simulation)
     assert events  # the forecast was right: the step nucleates
+    assert not _same(before, _snapshot(ctl))  # and the deep compare does see a change of state
     # without tip refinement or a contact rule the forecast is the controller's own quadratic onset on
     # the same fields; both bisect to 1e-12 in s, so they agree to round-off of t = s·23 s
     assert f.time == pytest.approx(ctl.nucleation_time, abs=1e-9)
