@@ -1,0 +1,187 @@
+"""CPU time of one fixed-stress coupling iteration, split by the method that spends it.
+
+The problem is that of ``benchmarks/step_breakdown.py`` (Mandel, P1-P1, fixed-stress + AA(5),
+rel. tol 1e-8). After ``--warmup`` steps (factorisations done, caches warm) the script wraps
+the methods of one coupling iteration with an exclusive CPU-time counter
+(``time.process_time``; a nested wrapped call is charged to itself, not to its caller), runs
+``--steps`` more steps, and divides by the number of coupling iterations. The wrappers cost
+about a microsecond per call, some tens of calls per iteration.
+
+Writes ``docs/iteration-profile.md`` and ``docs/iteration-profile.csv``.
+
+    python benchmarks/iteration_profile.py [--sizes 600 1900] [--steps 3] [--repeats 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import functools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from step_breakdown import build, machine
+
+from components.fem import Factorization
+from components.flow import FlowSolver
+from components.mechanics import MechanicsSolver
+from coupler.acceleration import Anderson
+from coupler.fixed_stress import SplitCoupler
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+#: (label, class, method): what each row of the table measures, exclusive of nested rows
+WRAPPED = (
+    ("linear solves (back-substitutions)", Factorization, "solve"),
+    ("mechanics do_step: right-hand side, solution", MechanicsSolver, "do_step"),
+    ("mechanics get: σ̄ (and other outputs)", MechanicsSolver, "get"),
+    ("mechanics set: pressure", MechanicsSolver, "set"),
+    ("flow do_step: right-hand side, solution", FlowSolver, "do_step"),
+    ("flow set: σ̄, p^k, well pressure", FlowSolver, "set"),
+    ("flow get: pressure", FlowSolver, "get"),
+    ("flow set_state: rollback", FlowSolver, "set_state"),
+    ("snapshots (get_state, once per step)", FlowSolver, "get_state"),
+    ("snapshots (get_state, once per step)", MechanicsSolver, "get_state"),
+    ("convergence measures", SplitCoupler, "_residual"),
+    ("acceleration (Anderson)", Anderson, "update"),
+)
+STEP = (SplitCoupler, "_step")
+LABELS = list(dict.fromkeys(lab for lab, *_ in WRAPPED))
+
+
+class ExclusiveTimer:
+    """Exclusive CPU seconds per label; nested wrapped calls are subtracted from their caller."""
+
+    def __init__(self) -> None:
+        self.totals = dict.fromkeys([*LABELS, "step"], 0.0)
+        self._stack: list[list[float]] = []  # [start, time of nested calls]
+        self.on = False
+
+    def wrap(self, label: str, fn):
+        @functools.wraps(fn)
+        def inner(*args, **kwargs):
+            if not self.on:
+                return fn(*args, **kwargs)
+            frame = [time.process_time(), 0.0]
+            self._stack.append(frame)
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self._stack.pop()
+                spent = time.process_time() - frame[0]
+                self.totals[label] += spent - frame[1]
+                if self._stack:
+                    self._stack[-1][1] += spent
+        return inner
+
+
+def instrument(timer: ExclusiveTimer) -> list[tuple[type, str, object]]:
+    """Wrap the methods in :data:`WRAPPED`; return what to restore."""
+    saved = []
+    for label, cls, name in (*WRAPPED, ("step", *STEP)):
+        fn = cls.__dict__.get(name) or getattr(cls, name)
+        saved.append((cls, name, cls.__dict__.get(name)))
+        setattr(cls, name, timer.wrap(label, fn))
+    return saved
+
+
+def restore(saved) -> None:
+    for cls, name, fn in reversed(saved):
+        if fn is None:
+            delattr(cls, name)
+        else:
+            setattr(cls, name, fn)
+
+
+def profile(nx: int, warmup: int, steps: int) -> dict:
+    """One fresh run: per-iteration CPU milliseconds per label, and the rest of the step."""
+    timer = ExclusiveTimer()
+    saved = instrument(timer)
+    try:
+        sim = build(nx)
+        for _ in range(warmup):
+            sim.step(25.0)
+        timer.on = True
+        its = sum(sim.step(25.0).iterations for _ in range(steps))
+        timer.on = False
+    finally:
+        restore(saved)
+    row = {"unknowns": int(sim.mechanics.ndof + sim.domain.n_nodes), "iterations": its}
+    step = timer.totals["step"]
+    for lab in LABELS:
+        row[lab] = 1e3 * timer.totals[lab] / its
+    row["rest of the step (coupler, Python)"] = 1e3 * step / its
+    row["total per iteration"] = 1e3 * (step + sum(timer.totals[lab] for lab in LABELS)) / its
+    solves = row[LABELS[0]]
+    row["all but linear solves"] = row["total per iteration"] - solves
+    return row
+
+
+def median_rows(runs: list[dict]) -> dict:
+    if len({r["iterations"] for r in runs}) != 1:
+        raise RuntimeError("iteration counts differ between repeats")
+    return {k: (runs[0][k] if k in ("unknowns", "iterations") else float(np.median([r[k] for r in runs])))
+            for k in runs[0]}
+
+
+def write(rows: list[dict], args) -> None:
+    keys = list(rows[0])
+    with open(DOCS / "iteration-profile.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        w.writerows(rows)
+    head = "| CPU ms per coupling iteration | " + " | ".join(f"{r['unknowns']:,} unknowns" for r in rows) + " |"
+    lines = [
+        "# One coupling iteration: where the CPU time goes",
+        "",
+        "Produced by `python benchmarks/iteration_profile.py`; raw numbers in `iteration-profile.csv`.",
+        f"Machine: {machine()} (shared with other jobs while measured).",
+        "",
+        f"Mandel (P1-P1, fixed-stress + AA(5), rel. tol 1e-8), as in `step-breakdown.md`: {args.warmup} "
+        f"warm-up steps, then {args.steps} profiled steps of 25 s; medians of {args.repeats} fresh runs. "
+        "Every row is the exclusive CPU time (`time.process_time`) of the named methods divided by",
+        "the number of coupling iterations: a nested call that has its own row (the back-substitutions",
+        "inside `do_step`) is not counted in its caller's row. No factorisation happens in the profiled",
+        "steps.",
+        "",
+        head,
+        "|---|" + "---|" * len(rows),
+    ]
+    for k in keys:
+        if k in ("unknowns",):
+            continue
+        fmt = "{:d}" if k == "iterations" else "{:.2f}"
+        name = f"**{k}**" if k in ("all but linear solves", "total per iteration") else k
+        lines.append(f"| {name} | " + " | ".join(fmt.format(r[k]) for r in rows) + " |")
+    lines += [
+        "",
+        "Share of everything but the linear solves in a warm iteration: "
+        + ", ".join(f"{100 * r['all but linear solves'] / r['total per iteration']:.1f} % at {r['unknowns']:,}"
+                    for r in rows) + ".",
+    ]
+    (DOCS / "iteration-profile.md").write_text("\n".join(lines) + "\n")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[600, 1900],
+                    help="nx of the Mandel meshes (600: 1.1e5 unknowns, 1900: 1.1e6)")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    rows = []
+    for nx in args.sizes:
+        row = median_rows([profile(nx, args.warmup, args.steps) for _ in range(args.repeats)])
+        rows.append(row)
+        print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
+    DOCS.mkdir(exist_ok=True)
+    write(rows, args)
+
+
+if __name__ == "__main__":
+    main()
