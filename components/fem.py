@@ -30,6 +30,7 @@ __all__ = [
     "cellwise_vector_operator",
     "definite_low_rank",
     "factorization_counts",
+    "matvec_add",
     "refactor",
 ]
 
@@ -387,3 +388,23 @@ def refactor(old: Factorization | None, A: sp.spmatrix, *, spd: bool = True) -> 
     if old is None or old.spd != spd:
         return Factorization(A, spd=spd)
     return old.refreshed(A)
+
+
+def matvec_add(A: sp.csr_matrix, x: NDArray[np.float64], out: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``out += A @ x`` in one pass over ``A`` and ``out``, without a temporary (CSR, float64).
+
+    The row sums start from ``out``'s entries, so the result equals ``out + A @ x`` to rounding.
+
+    Examples
+    --------
+    >>> A = sp.csr_matrix(np.array([[1.0, 2.0], [0.0, 3.0]]))
+    >>> matvec_add(A, np.array([1.0, 1.0]), np.array([10.0, 20.0]))
+    array([13., 23.])
+    """
+    if A.format != "csr" or A.dtype != np.float64 or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise TypeError("matvec_add: needs a float64 CSR matrix and a contiguous float64 output")
+    if x.shape != (A.shape[1],) or out.shape != (A.shape[0],):
+        raise ValueError(f"matvec_add: shapes {A.shape}, {x.shape} -> {out.shape} do not match")
+    _sparsetools.csr_matvec(A.shape[0], A.shape[1], A.indptr, A.indices, A.data,
+                            np.ascontiguousarray(x, dtype=np.float64), out)
+    return out

@@ -39,7 +39,21 @@ __all__ = [
     "InputError",
     "Location",
     "Variable",
+    "all_finite",
+    "copy_once",
 ]
+
+
+def all_finite(a: NDArray[np.float64]) -> bool:
+    """True if every entry of the float array ``a`` is finite.
+
+    One pass without a temporary: a NaN or ±inf makes ``a·a`` non-finite, so only an
+    overflowing (or non-finite) sum of squares needs the entry-wise check.
+    """
+    v = np.ravel(a)
+    if np.isfinite(v @ v):
+        return True
+    return bool(np.all(np.isfinite(v)))
 
 
 class Causality(str, Enum):
@@ -149,6 +163,19 @@ class Component(Protocol):
     def set_state(self, state: ComponentState) -> None: ...
 
 
+def copy_once(a: NDArray[Any], copies: dict[int, tuple[NDArray[Any], NDArray[Any]]]) -> NDArray[Any]:
+    """A fresh copy of ``a``, the same one for every call with the same array and ``copies``.
+
+    Live fields are replaced, never written in place, so fields that shared one array may
+    share one copy; the copies alias neither the originals nor anything else.
+    """
+    c = copies.get(id(a))
+    if c is None or c[0] is not a:
+        c = (a, np.array(a, copy=True))
+        copies[id(a)] = c
+    return c[1]
+
+
 class ComponentBase:
     """Variable bookkeeping shared by the in-process components (composition helper).
 
@@ -231,7 +258,7 @@ class ComponentBase:
                     f"{self.name}.{name}: expected shape {shape} ({var.location.value}), "
                     f"got {arr.shape}"
                 )
-        if not np.all(np.isfinite(arr)):
+        if not all_finite(arr):
             bad = int(np.flatnonzero(~np.isfinite(arr.reshape(-1)))[0])
             raise InputError(f"{self.name}.{name}: non-finite value at index {bad}")
         if var.lower is not None:
@@ -245,27 +272,33 @@ class ComponentBase:
                 )
         self._store(name, arr)
 
-    def _store(self, name: str, arr: NDArray[np.float64]) -> None:
+    def _store(self, name: str, arr: NDArray[np.float64], *, owned: bool = False) -> None:
+        """Keep ``arr`` as input ``name``: a copy, or ``arr`` itself if ``owned`` (a fresh float array)."""
         old = self._inputs.get(name)
         if name not in self._matrix_inputs and name not in self._tracked_inputs:
             # bumped without comparing values (that would cost as much as the copy)
             self._version[name] = self._version.get(name, 0) + 1
-            self._inputs[name] = np.array(arr, dtype=float, copy=True)
+            self._inputs[name] = arr if owned else np.array(arr, dtype=float, copy=True)
             return
         if old is None or old.shape != arr.shape or not np.array_equal(old, arr):
             self._version[name] = self._version.get(name, 0) + 1
             if name in self._matrix_inputs:
                 self._dirty = True
-        self._inputs[name] = np.array(arr, dtype=float, copy=True)
+        self._inputs[name] = arr if owned else np.array(arr, dtype=float, copy=True)
 
-    def _restore_inputs(self, fields: Mapping[str, NDArray[np.float64]]) -> None:
-        """Restore inputs saved by ``get_state`` (keys ``in:<name>``), without re-validation."""
+    def _restore_inputs(self, fields: Mapping[str, NDArray[np.float64]],
+                        copies: dict[int, tuple[NDArray[Any], NDArray[Any]]] | None = None) -> None:
+        """Restore inputs saved by ``get_state`` (keys ``in:<name>``), without re-validation.
+
+        ``copies`` (see :func:`copy_once`) shares one copy between fields that share one array.
+        """
+        copies = {} if copies is None else copies
         for k, v in fields.items():
             if k.startswith("in:"):
                 name = k[3:]
                 if name not in self._vars:
                     raise InputError(f"{self.name}.set_state: unknown input '{name}' in state")
-                self._store(name, v)
+                self._store(name, copy_once(v, copies), owned=True)
 
     def _versions(self, *names: str) -> tuple[int, ...]:
         return tuple(self._version.get(n, 0) for n in names)
@@ -312,8 +345,9 @@ class ComponentBase:
     def _snapshot(self, *, extra: Mapping[str, Any] | None = None) -> ComponentState:
         """A snapshot of fresh copies of :meth:`_live_fields`, remembered for :meth:`_changed_keys`."""
         live = self._live_fields()
+        copies: dict[int, tuple[NDArray[Any], NDArray[Any]]] = {}  # shared arrays: one copy
         state = ComponentState(component=self.name, time=self._time,
-                               fields={k: np.array(v, copy=True) for k, v in live.items()},
+                               fields={k: copy_once(v, copies) for k, v in live.items()},
                                extra=dict(extra or {}))
         self._synced = (state, live)
         return state

@@ -14,13 +14,50 @@ divided by a scale so both count alike) and return the next input x^{k+1}:
 from __future__ import annotations
 
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Aitken", "Anderson", "NoAcceleration", "make_acceleration"]
+__all__ = ["Aitken", "Anderson", "BlockWeights", "NoAcceleration", "make_acceleration"]
 
 Vec = NDArray[np.float64]
+
+
+@dataclass(frozen=True, kw_only=True)
+class BlockWeights:
+    """Weights constant on consecutive blocks: ``values[i]`` on the entries ``stops[i-1]:stops[i]``.
+
+    The same products as multiplying by the expanded weight vector, without reading one.
+
+    >>> BlockWeights(stops=(2, 3), values=(0.5, 2.0)).multiply(np.ones(3))
+    array([0.5, 0.5, 2. ])
+    """
+
+    stops: tuple[int, ...]
+    values: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.stops) != len(self.values) or list(self.stops) != sorted(self.stops):
+            raise ValueError(f"BlockWeights: stops {self.stops} must increase, one per value {self.values}")
+
+    def multiply(self, r: Vec) -> Vec:
+        """w∘r as a fresh array."""
+        if r.shape != (self.stops[-1],):
+            raise ValueError(f"BlockWeights: vector of shape {r.shape}, blocks end at {self.stops[-1]}")
+        out = np.empty_like(r)
+        start = 0
+        for stop, w in zip(self.stops, self.values, strict=True):
+            np.multiply(r[start:stop], w, out=out[start:stop])
+            start = stop
+        return out
+
+
+def _weighted(r: Vec, weights: Vec | BlockWeights | None) -> Vec:
+    """w∘r (a fresh array), or r itself without weights."""
+    if weights is None:
+        return r
+    return weights.multiply(r) if isinstance(weights, BlockWeights) else r * weights
 
 
 class NoAcceleration:
@@ -155,17 +192,19 @@ class Anderson:
         V, W = (Vs[0], Ws[0]) if len(Vs) == 1 else (np.vstack(Vs), np.vstack(Ws))
         return V, W, V @ V.T, V @ r
 
-    def update(self, x: Vec, hx: Vec, *, weights: Vec | None = None, r: Vec | None = None) -> Vec:
+    def update(self, x: Vec, hx: Vec, *, weights: Vec | BlockWeights | None = None,
+               r: Vec | None = None) -> Vec:
         """x^{k+1} from x^k and H(x^k); ``r`` = H(x^k) − x^k if already at hand.
 
         With ``weights`` w (only if :attr:`takes_weights`), x and H(x) are the caller's
         unscaled vectors and the fit is taken on w∘r — the same iteration as passing w∘x and
-        w∘H(x) and unscaling the result, in fewer passes over memory.
+        w∘H(x) and unscaling the result, in fewer passes over memory. ``weights`` is a vector
+        or :class:`BlockWeights` (the same products, without reading a weight vector).
         """
         if weights is not None and not self.takes_weights:
             raise ValueError("Anderson: weights need reuse = 0 (reused columns keep their own scaling)")
         r = hx - x if r is None else r
-        rw = r if weights is None else r * weights
+        rw = _weighted(r, weights)
         self._buffers(r.size)
         j = self._push(rw, hx) if self._r_prev is not None else None
         self._r_prev, self._h_prev = rw, hx  # the caller hands over fresh arrays

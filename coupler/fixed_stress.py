@@ -29,7 +29,7 @@ from threadpoolctl import ThreadpoolController
 from components.interface import Component, ComponentState
 from components.timing import PhaseTimer
 
-from .acceleration import make_acceleration
+from .acceleration import BlockWeights, make_acceleration
 from .settings import CouplingDidNotConverge, CouplingSettings, IterationResidual, StepReport
 
 __all__ = ["SplitCoupler"]
@@ -152,7 +152,9 @@ class SplitCoupler:
             scales.append(max(float(np.max(np.abs(eps))), 1e-12))
             parts.append(eps)
         self._scales = np.concatenate([np.full(v.size, sc) for v, sc in zip(parts, scales, strict=True)])
-        self._weights = 1.0 / self._scales
+        # 1/scale per block: the same products as 1.0 / self._scales entry by entry
+        self._weights = BlockWeights(stops=tuple(np.cumsum([v.size for v in parts]).tolist()),
+                                     values=tuple(1.0 / sc for sc in scales))
         return np.concatenate(parts)
 
     def _restart(self, saved: tuple[ComponentState, ComponentState]) -> None:

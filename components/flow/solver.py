@@ -33,8 +33,17 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1
 
-from ..fem import CellwiseMatrix, Factorization
-from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
+from ..fem import CellwiseMatrix, Factorization, matvec_add
+from ..interface import (
+    Causality,
+    ComponentBase,
+    ComponentState,
+    InputError,
+    Location,
+    Variable,
+    all_finite,
+    copy_once,
+)
 from ..materials import PoroMaterial
 from ..mesh import Domain
 from ..timing import PhaseTimer
@@ -142,6 +151,9 @@ class FlowSolver(ComponentBase):
         self._CK0 = (self._Csum @ sp.diags(np.ones(nt))).tocsr()
         self._p = np.zeros(domain.n_nodes)
         self._sigma_ref = np.zeros(nt)
+        #: identifies the values of (pⁿ, σ̄ⁿ): a fresh object whenever either is replaced, or the
+        #: snapshot they were restored from (restoring it again leaves the step constants valid)
+        self._start_token: object = object()
         self._factor: Factorization | None = None
         self._factor_dt: float | None = None
         self.n_factorizations = 0
@@ -218,7 +230,10 @@ class FlowSolver(ComponentBase):
     def set(self, name: str, values) -> None:
         super().set(name, values)
         if name == "reference_mean_total_stress":
-            self._sigma_ref = self._inputs[name].copy()
+            # shared, not copied: live arrays are replaced, never written in place (snapshots
+            # then copy the two fields once)
+            self._sigma_ref = self._inputs[name]
+            self._start_token = object()
 
     def system(self) -> FlowSystem:
         """Storage, Darcy and Aguilar operators with Dirichlet data at the current inputs."""
@@ -308,6 +323,7 @@ class FlowSolver(ComponentBase):
         self._R_n = self._pattern_matrix(Rn_data)
         C_K = _without_zeros(c["C_K"], self._CK0)
         self._C_K, self._C_K_free, self._C_K_D = C_K, C_K[self._free], C_K[self._D]
+        self._neg_C_K_free = -self._C_K_free  # b = q − C_K σ̄^k as one accumulating mat-vec
         self._R_k = self._iterate_operator(c)
         self._S_D, self._S_ff, self._S_fd = self._blocks(S)
         self._step_rhs: tuple | None = None
@@ -319,16 +335,20 @@ class FlowSolver(ComponentBase):
         return self._pattern_matrix(diff) if _abs_max(diff) > 1e-13 * scale else None
 
     def _step_constants(self) -> tuple:
-        """(R_n pⁿ on free nodes, on Dirichlet nodes, S_fd p_D, p_D): fixed within a step.
+        """(q_f, q_D, p_D), fixed within a step: rhs[free] = q_f − C_K σ̄^k (+ R_k p^k), likewise on D.
 
-        Cached on the values of pⁿ and p_D, so the iterations of a step (each restarting from
-        the rolled-back pⁿ) compute them once.
+        q = R_n pⁿ + C_K σ̄ⁿ, minus S_fd p_D on the free nodes. Cached on the identity of the
+        values (pⁿ, σ̄ⁿ) (:attr:`_start_token`) and on p_D, so the iterations of a step (each
+        restarting from the same rolled-back snapshot) compute them once.
         """
-        pn, pD = self._p, self._dirichlet_values()
+        pD = self._dirichlet_values()
         c = self._step_rhs
-        if c is None or not (np.array_equal(c[0], pn) and np.array_equal(c[4], pD)):
-            rn = self._R_n @ pn
-            c = (pn.copy(), rn[self._free], rn[self._D], self._S_fd @ pD, pD)
+        if c is None or c[0] is not self._start_token or not np.array_equal(c[3], pD):
+            q = self._R_n @ self._p
+            matvec_add(self._C_K, self._sigma_ref, q)
+            q_f = q[self._free]
+            q_f -= self._S_fd @ pD
+            c = (self._start_token, q_f, q[self._D], pD)
             self._step_rhs = c
         return c[1:]
 
@@ -338,33 +358,34 @@ class FlowSolver(ComponentBase):
         pk = self._inputs["pressure_iterate"]
         sig = self._inputs["mean_total_stress"]
         with self.timer("rhs"):
-            rn_f, rn_d, sfd_pd, pD = self._step_constants()
-            dsig = sig - self._sigma_ref
-            b = rn_f - self._C_K_free @ dsig  # = rhs[free]; rows are independent sums
-            rhs_d = rn_d - self._C_K_D @ dsig
+            q_f, q_d, pD = self._step_constants()
+            b = matvec_add(self._neg_C_K_free, sig, q_f.copy())  # = rhs[free]
             if self._R_k is not None:
                 rk = self._R_k @ pk
                 b += rk[self._free]
-                rhs_d += rk[self._D]
-            b -= sfd_pd
             p = np.empty_like(self._p)
             p[self._D] = pD
         with self.timer("solve"):
             p[self._free] = self._factor.solve(b)
-        if not np.all(np.isfinite(p)):
+        if not all_finite(p):
             raise FloatingPointError("flow: non-finite pressure (singular system?)")
+        rhs_d = q_d - self._C_K_D @ sig
+        if self._R_k is not None:
+            rhs_d += rk[self._D]
         self._last_residual = self._S_D @ p - rhs_d
         self._last_dt = dt
         self._p = p
         # live arrays are replaced, never written in place, so σ̄^k can be shared as σ̄^n
         self._sigma_ref = sig
         self._inputs["reference_mean_total_stress"] = sig
+        self._start_token = object()
         self._time = t + dt
 
     def setup(self, start_time: float = 0.0) -> None:
         super().setup(start_time)
         self._p = self._inputs["initial_pressure"].copy()
         self._sigma_ref = self._inputs["reference_mean_total_stress"].copy()
+        self._start_token = object()
 
     def load_solution(self, t: float, p: NDArray[np.float64], sigma: NDArray[np.float64],
                       residual: NDArray[np.float64] | None = None, dt: float = 1.0) -> None:
@@ -374,6 +395,7 @@ class FlowSolver(ComponentBase):
         self._inputs["reference_mean_total_stress"] = self._sigma_ref.copy()
         if residual is not None:
             self._last_residual, self._last_dt = np.asarray(residual, float)[self._D].copy(), dt
+        self._start_token = object()
         self._time = float(t)
 
     # -- outputs ------------------------------------------------------------------------
@@ -415,13 +437,15 @@ class FlowSolver(ComponentBase):
         if f["p"].shape != self._p.shape:
             raise InputError("flow.set_state: state is for another mesh")
         keys = self._changed_keys(state)
-        self._restore_inputs({k: f[k] for k in keys if k.startswith("in:")})
+        copies: dict = {}  # fields that share one array in the snapshot (σ̄ⁿ = σ̄^k) share one copy
+        self._restore_inputs({k: f[k] for k in keys if k.startswith("in:")}, copies)
         if "p" in keys:
-            self._p = f["p"].copy()
+            self._p = copy_once(f["p"], copies)
         if "sigma_ref" in keys:
-            self._sigma_ref = f["sigma_ref"].copy()
+            self._sigma_ref = copy_once(f["sigma_ref"], copies)
         if "residual" in keys:
-            self._last_residual = f["residual"].copy()
+            self._last_residual = copy_once(f["residual"], copies)
         self._last_dt = float(state.extra["last_dt"])
         self._time = float(state.time)
+        self._start_token = state  # (pⁿ, σ̄ⁿ) now hold this snapshot's values
         self._mark_synced(state)

@@ -32,8 +32,15 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
 
-from ..fem import CellwiseMatrix, Factorization, cell_average_operator, cellwise_vector_operator, refactor
-from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable
+from ..fem import (
+    CellwiseMatrix,
+    Factorization,
+    cell_average_operator,
+    cellwise_vector_operator,
+    matvec_add,
+    refactor,
+)
+from ..interface import Causality, ComponentBase, ComponentState, InputError, Location, Variable, all_finite
 from ..materials import PoroMaterial
 from ..mesh import Domain
 from ..timing import PhaseTimer
@@ -148,7 +155,9 @@ class MechanicsSolver(ComponentBase):
         self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
         self._build_constraints()
         self._f_traction = self._traction_vector()
-        self._u = np.zeros(self.ndof)
+        self._DvolT = (self._Dvol @ self._T).tocsr()  # σ̄ from the reduced solution
+        self._Dvol_uD = self._Dvol @ self._u_D
+        self._set_u(np.zeros(self.ndof))
         self._factor: Factorization | None = None
         self.n_factorizations = 0
         self._inputs.update(
@@ -238,6 +247,10 @@ class MechanicsSolver(ComponentBase):
         self._n_free = free.size
         if n_red == 0:
             raise ValueError("mechanics: every displacement dof is constrained")
+        # one full dof per reduced dof (-1: a plate without dofs); u = T ũ + u_D holds ũ there exactly
+        has = np.diff(self._Tt.indptr) > 0
+        self._rep = np.full(n_red, -1, dtype=np.int64)
+        self._rep[has] = self._Tt.indices[self._Tt.indptr[:-1][has]]
 
     def _traction_vector(self) -> NDArray[np.float64]:
         f = np.zeros(self.ndof)
@@ -323,13 +336,24 @@ class MechanicsSolver(ComponentBase):
         self._ensure_factor()
         with self.timer("rhs"):
             self._rhs_parts()
-            rhs = self._rhs0 + self._TtB @ self._inputs["pressure"]
+            rhs = matvec_add(self._TtB, self._inputs["pressure"], self._rhs0.copy())
         with self.timer("solve"):
             x = self._factor.solve(rhs)
-        u = self._T @ x + self._u_D
-        if not np.all(np.isfinite(u)):
+        if not all_finite(x):
             raise FloatingPointError("mechanics: non-finite displacement (singular system?)")
-        self._u = u
+        self._x, self._u_full = x, None  # the full displacement is recovered when asked for
+
+    def _set_u(self, u: NDArray[np.float64]) -> None:
+        """Take a full displacement u = T ũ + u_D (owned by the caller no longer) and its ũ."""
+        self._u_full = u
+        self._x = np.where(self._rep >= 0, u[np.maximum(self._rep, 0)], 0.0)
+
+    @property
+    def _u(self) -> NDArray[np.float64]:
+        """Full displacement u = T ũ + u_D, recovered from the reduced solution once per solve."""
+        if self._u_full is None:
+            self._u_full = self._T @ self._x + self._u_D
+        return self._u_full
 
     def setup(self, start_time: float = 0.0) -> None:
         super().setup(start_time)
@@ -346,11 +370,13 @@ class MechanicsSolver(ComponentBase):
         u = np.asarray(u, dtype=float)
         if u.shape != (self.ndof,):
             raise InputError(f"mechanics.load_solution: expected {self.ndof} dofs, got {u.shape}")
-        self._u = u.copy()
+        self._set_u(u.copy())
         self._time = float(t)
 
     # -- outputs -------------------------------------------------------------------------
     def _output(self, name: str) -> NDArray[np.float64]:
+        if name == "mean_total_stress":  # from the reduced solution: needs no full displacement
+            return self._mean_total_stress()
         u = self._u
         if name == "displacement":
             nd = self.basis.nodal_dofs
@@ -359,31 +385,35 @@ class MechanicsSolver(ComponentBase):
             return self._Dvol @ u
         if name == "strain":
             return np.stack([self._Dxx @ u, self._Dyy @ u, self._Dxy @ u], axis=1)
-        if name == "mean_total_stress":
-            return self.mean_total_stress(u, self._inputs["pressure"])
         if name.startswith("plate_displacement_"):
             i = [f"plate_displacement_{p.boundary}" for p in self._plates].index(name)
             return np.asarray(u[self._plate_dofs[i][0]]) if self._plate_dofs[i].size else np.asarray(0.0)
         raise InputError(f"mechanics: no output '{name}'")  # pragma: no cover
 
-    def mean_total_stress(self, u: NDArray[np.float64], p: NDArray[np.float64]) -> NDArray[np.float64]:
-        """σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ per cell (see module docstring)."""
-        # (ζσ̄0, ρK_b, α) per cell, recomputed only when an input other than the pressure changes
+    def _stress_operators(self) -> tuple[NDArray[np.float64], sp.csr_matrix, sp.csr_matrix]:
+        """(c, S_u, S_p) with σ̄_t = c + S_u ũ + S_p p, rebuilt only when an input other than p changes.
+
+        From σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ with ε_v = D_vol (T ũ + u_D): c = ζσ̄0 + ρK_b D_vol u_D,
+        S_u = diag(ρK_b) D_vol T, S_p = −diag(α) P̄; row scalings of fixed patterns.
+        """
         key = self._versions(*(k for k in self._inputs if k != "pressure"))
         if key != getattr(self, "_stress_key", None):
             s0 = self._prestress()
-            self._stress_coeff = ((s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0,
-                                  self._inputs["stiffness_factor"] * self.material.K_b,
-                                  self._inputs["biot_alpha"])
+            kd = self._inputs["stiffness_factor"] * self.material.K_b
+            alpha = self._inputs["biot_alpha"]
+            S_u, S_p = self._DvolT.copy(), self._Pbar.copy()
+            S_u.data *= np.repeat(kd, np.diff(S_u.indptr))
+            S_p.data *= np.repeat(-alpha, np.diff(S_p.indptr))
+            c = (s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0 + kd * self._Dvol_uD
+            self._stress_ops = (c, S_u, S_p)
             self._stress_key = key
-        s0_mean, kd, alpha = self._stress_coeff
-        out = self._Dvol @ u
-        out *= kd  # the same products and sums, in the same order, as the one-line formula
-        out += s0_mean
-        p_bar = self.p_cell_mean(p)
-        p_bar *= alpha
-        out -= p_bar
-        return out
+        return self._stress_ops
+
+    def _mean_total_stress(self) -> NDArray[np.float64]:
+        """σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ per cell (module docstring): two passes, one fresh array."""
+        c, S_u, S_p = self._stress_operators()
+        out = matvec_add(S_u, self._x, c.copy())
+        return matvec_add(S_p, self._inputs["pressure"], out)
 
     def p_cell_mean(self, p: NDArray[np.float64]) -> NDArray[np.float64]:
         """Cell mean of a nodal P1 field."""
@@ -406,8 +436,8 @@ class MechanicsSolver(ComponentBase):
     def set_state(self, state: ComponentState) -> None:
         if state.component != self.name:
             raise InputError(f"mechanics.set_state: state belongs to '{state.component}'")
-        if state.fields["u"].shape != self._u.shape:
+        if state.fields["u"].shape != (self.ndof,):
             raise InputError("mechanics.set_state: state is for another mesh")
-        self._u = state.fields["u"].copy()
+        self._set_u(state.fields["u"].copy())
         self._restore_inputs(state.fields)
         self._time = float(state.time)
