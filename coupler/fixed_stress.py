@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import ThreadpoolController
 
-from components.interface import Component, ComponentState
+from components.interface import Causality, Component, ComponentState
 from components.timing import PhaseTimer
 
 from .acceleration import BlockWeights, make_acceleration
@@ -71,7 +71,7 @@ class SplitCoupler:
         self.acc = make_acceleration(settings.acceleration, depth=settings.anderson_depth,
                                      reuse=settings.reuse, relaxation=settings.relaxation)
         self._n_p = flow.n_nodes
-        self._n_c = flow.n_cells
+        self._stress_names(mechanics, flow)
         # the undrained split's mechanics remembers ε_v^k: it is part of the iterate so that
         # the fixed-point map depends on x alone (otherwise Anderson breaks)
         self._with_eps = settings.scheme == "undrained"
@@ -80,6 +80,27 @@ class SplitCoupler:
         #: wall time of the coupler's own work: "exchange" (get/set/state), "acceleration"
         self.timer = PhaseTimer()
         self._flow_first = settings.scheme in ("fixed_stress", "fixed_strain")
+
+    def _stress_names(self, mechanics: Component, flow: Component) -> None:
+        """The σ̄ variables exchanged: cell means, or the values at the cells' vertices (P2).
+
+        The flow declares which form it integrates (``FlowParams.stress_exchange``); the
+        mechanics must output that form, else this raises before any compute.
+        """
+        vert = "mean_total_stress_vertices"
+        if vert in flow.variables:
+            out = mechanics.variables.get(vert)
+            if out is None or out.causality is not Causality.OUTPUT:
+                raise ValueError(f"the flow takes '{vert}' (FlowParams(stress_exchange='vertices')) but the "
+                                 "mechanics has no such output (P2 mechanics provides it; P1 needs 'cell_mean')")
+            self._sig_in = self._sig_out = vert
+            self._sig_ref = "reference_mean_total_stress_vertices"
+            self._sig_shape: tuple[int, ...] = (flow.n_cells, 3)
+        else:
+            self._sig_in = self._sig_out = "mean_total_stress"
+            self._sig_ref = "reference_mean_total_stress"
+            self._sig_shape = (flow.n_cells,)
+        self._n_s = int(np.prod(self._sig_shape))
 
     # -- set-up ---------------------------------------------------------------------
     def initialize(self, start_time: float = 0.0) -> None:
@@ -92,9 +113,9 @@ class SplitCoupler:
         if self.settings.scheme == "undrained":
             # after the initial equilibrium: the α²M term acts only inside the iteration
             self.mechanics.set("undrained_stabilisation", self._undrained)
-        sigma0 = self.mechanics.get("mean_total_stress")
-        self.flow.set("reference_mean_total_stress", sigma0)
-        self.flow.set("mean_total_stress", sigma0)
+        sigma0 = self.mechanics.get(self._sig_out)
+        self.flow.set(self._sig_ref, sigma0)
+        self.flow.set(self._sig_in, sigma0)
         self.flow.set("pressure_iterate", p0)
         self.flow.setup(start_time)
 
@@ -144,7 +165,7 @@ class SplitCoupler:
     def _start_vector(self) -> Vec:
         """x⁰ = (pⁿ, σ̄ⁿ[, ε_vⁿ]), and the per-entry scale that makes the blocks count alike."""
         p = self.flow.get("pressure")
-        sig = self.flow.get("reference_mean_total_stress")
+        sig = self.flow.get(self._sig_ref).reshape(-1)
         scales = [max(float(np.max(np.abs(p))), 1.0), max(float(np.max(np.abs(sig))), 1.0)]
         parts = [p, sig]
         if self._with_eps:
@@ -171,7 +192,7 @@ class SplitCoupler:
 
     def _pass(self, x: Vec, t: float, dt: float, well_pressure: float | None) -> Vec:
         """One flow+mechanics pass in the scheme's order; returns H(x) = (p, σ̄)."""
-        n, c = self._n_p, self._n_c
+        n, c = self._n_p, self._n_s
         p_in, sig_in = x[:n], x[n:n + c]
         eps_in = x[n + c:] if self._with_eps else None
         if well_pressure is not None:
@@ -188,7 +209,7 @@ class SplitCoupler:
 
     def _flow(self, sig: Vec, p_iter: Vec, t: float, dt: float) -> Vec:
         with self.timer("exchange"):
-            self.flow.set("mean_total_stress", sig)
+            self.flow.set(self._sig_in, sig.reshape(self._sig_shape))
             self.flow.set("pressure_iterate", p_iter)
         self.flow.do_step(t, dt)
         with self.timer("exchange"):
@@ -202,13 +223,13 @@ class SplitCoupler:
         self.mechanics.do_step(t, dt)
         with self.timer("exchange"):
             eps = self.mechanics.get("volumetric_strain") if eps_iter is not None else None
-            self._last_sigma = self.mechanics.get("mean_total_stress")
+            self._last_sigma = self.mechanics.get(self._sig_out).reshape(-1)
             return self._last_sigma, eps
 
     def _finish(self) -> None:
         """Close the step: σ̄^{n+1} is the mechanics output of the last pass, consistent with p^{n+1}."""
         if self._flow_first:
-            self.flow.set("reference_mean_total_stress", self._last_sigma)
+            self.flow.set(self._sig_ref, self._last_sigma.reshape(self._sig_shape))
         self.acc.end_step()
 
     # -- measures -----------------------------------------------------------------------
@@ -227,7 +248,7 @@ class SplitCoupler:
 
     def _residual(self, k: int, r: Vec, hx: Vec) -> IterationResidual:
         """Convergence measures of r = H(x) − x for p and σ̄."""
-        n, c = self._n_p, self._n_c
+        n, c = self._n_p, self._n_s
         dp, ds = r[:n], r[n:n + c]
         # ‖v‖ = √(v·v) as numpy computes it, each norm once; finite squares of p and σ̄
         # imply finite p and σ̄ parts of H(x), so the full finiteness scan is rarely needed

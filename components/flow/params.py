@@ -29,6 +29,11 @@ class FlowParams:
     stabilisation: Literal["cellwise", "global"] = "cellwise"
     stabilisation_scale: float = 1.0
     bulk_modulus: Literal["3d", "2d", "oedometric"] = "3d"
+    #: form of the mean total stress received from the mechanics: "cell_mean" (one value per cell,
+    #: exact for P1 mechanics) or "vertices" (σ̄_t at the three vertices of each cell, linear in
+    #: the cell: exact for P2 mechanics, whose div u is linear in a cell); the source term and the
+    #: α²/K_b and L(x) mass terms are then integrated exactly (consistent P1 mass)
+    stress_exchange: Literal["cell_mean", "vertices"] = "cell_mean"
     #: Aguilar et al. perturbation β(∇∂_t p, ∇q), β = factor · h²/(4ρ(λ+2μ)) with h the
     #: longest edge of the cell (so on right triangles factor 0.5 is the 1D value of
     #: Aguilar et al.); 0 = off. In damaged cells β grows like 1/ρ0.
@@ -41,6 +46,8 @@ class FlowParams:
             raise ValueError(
                 f"flow.stabilisation_scale = {self.stabilisation_scale!r}: must be finite and >= 0"
             )
+        if self.stress_exchange not in ("cell_mean", "vertices"):
+            raise ValueError(f"flow.stress_exchange = {self.stress_exchange!r}: allowed 'cell_mean', 'vertices'")
         if self.bulk_modulus not in ("3d", "2d", "oedometric"):
             raise ValueError(f"flow.bulk_modulus = {self.bulk_modulus!r}: allowed '3d', '2d', 'oedometric'")
         if not (math.isfinite(self.pressure_stabilisation) and self.pressure_stabilisation >= 0):

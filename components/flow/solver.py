@@ -18,6 +18,12 @@ the previous iterate ``pressure_iterate`` is needed (a master that rolls the flo
 cannot keep it inside the component). At convergence p^{k+1} = p^k and the L term vanishes,
 so every L gives the same discrete solution as the monolithic solve.
 
+With ``FlowParams(stress_exchange="vertices")`` the σ̄ inputs are the values at the three
+vertices of every cell (``mean_total_stress_vertices``, shape (cells, 3)), linear in the cell as
+a P2 mechanics' σ̄ is: ``C_K`` becomes the (node × 3·cell) matrix of ∫_T (α/K_b) φ_i φ_a and
+``M_K``, ``M_L`` the consistent masses of α²/K_b and L, so that
+``C_K Δσ̄ + M_K Δp = ∫ α Δ(div u) ψ`` holds exactly for P2 displacements too.
+
 ``reference_mean_total_stress`` is σ̄^n. The component updates it itself at the end of
 every ``do_step`` (with the σ̄ input it used); a topology controller that changes the
 damage at frozen pressure re-solves the mechanics and sets it again, so that the opening of
@@ -85,6 +91,20 @@ def _without_zeros(data: NDArray[np.float64], pattern: sp.csr_matrix) -> sp.csr_
     return m
 
 
+def _vertex_source_operator(mesh, areas: NDArray[np.float64]) -> sp.csr_matrix:
+    """(node × 3·cell) matrix of ∫_T φ_i φ_a = |T|(1 + δ_ia)/12: ∫ s ψ_i for s linear in each cell,
+    given by its values at the vertices (column 3j + a: vertex ``mesh.t[a, j]`` of cell j)."""
+    nt = mesh.t.shape[1]
+    rows, cols, vals = [], [], []
+    for i in range(3):
+        for a in range(3):
+            rows.append(mesh.t[i])
+            cols.append(3 * np.arange(nt) + a)
+            vals.append(areas * ((2.0 if i == a else 1.0) / 12.0))
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(mesh.p.shape[1], 3 * nt))
+
+
 class FlowSolver(ComponentBase):
     """Flow component behind the :class:`components.interface.Component` interface.
 
@@ -109,6 +129,10 @@ class FlowSolver(ComponentBase):
         if material.n_cells != domain.n_cells:
             raise ValueError(f"material has {material.n_cells} cells, mesh has {domain.n_cells}")
         self.domain, self.material, self.params = domain, material, params
+        self._vertices = params.stress_exchange == "vertices"
+        suffix = "_vertices" if self._vertices else ""
+        #: names of the σ̄ input and of σ̄ⁿ (cell means, or values at the cells' vertices)
+        self._sig_in, self._sig_ref = f"mean_total_stress{suffix}", f"reference_mean_total_stress{suffix}"
         super().__init__(domain.n_nodes, domain.n_cells)
         self.timer = PhaseTimer()
         with self.timer("assembly"):
@@ -148,9 +172,14 @@ class FlowSolver(ComponentBase):
         self._check_shared_pattern()
         self._build_block_templates()
         # C_K = Csum·diag(α/K_b) keeps the entry order of this product, for any coefficient
-        self._CK0 = (self._Csum @ sp.diags(np.ones(nt))).tocsr()
+        self._C0 = (self._Csum @ sp.diags(np.ones(nt))).tocsr()
+        self._C0_cells = self._C0.indices  # the cell of every entry, for the coefficient α/K_b
+        sig_shape = (nt, 3) if self._vertices else (nt,)
+        if self._vertices:
+            self._C0 = _vertex_source_operator(mesh, self._areas)
+            self._C0_cells = self._C0.indices // 3
         self._p = np.zeros(domain.n_nodes)
-        self._sigma_ref = np.zeros(nt)
+        self._sigma_ref = np.zeros(sig_shape)
         #: identifies the values of (pⁿ, σ̄ⁿ): a fresh object whenever either is replaced, or the
         #: snapshot they were restored from (restoring it again leaves the step constants valid)
         self._start_token: object = object()
@@ -159,15 +188,17 @@ class FlowSolver(ComponentBase):
         self.n_factorizations = 0
         self._last_residual = np.zeros(self._D.size)  # at Dirichlet nodes: [well, drained]
         self._last_dt = 1.0
+        self._inputs.update({
+            self._sig_in: np.zeros(sig_shape),
+            "pressure_iterate": np.zeros(domain.n_nodes),
+            "permeability": material.permeability.copy(),
+            "biot_alpha": material.alpha.copy(),
+            "stiffness_factor": np.ones(nt),
+            "well_pressure": np.asarray(0.0),
+            "initial_pressure": np.zeros(domain.n_nodes),
+            self._sig_ref: np.zeros(sig_shape),
+        })
         self._inputs.update(
-            mean_total_stress=np.zeros(nt),
-            pressure_iterate=np.zeros(domain.n_nodes),
-            permeability=material.permeability.copy(),
-            biot_alpha=material.alpha.copy(),
-            stiffness_factor=np.ones(nt),
-            well_pressure=np.asarray(0.0),
-            initial_pressure=np.zeros(domain.n_nodes),
-            reference_mean_total_stress=np.zeros(nt),
             stabilisation_scale=np.asarray(params.stabilisation_scale),
         )
 
@@ -179,6 +210,18 @@ class FlowSolver(ComponentBase):
                 raise RuntimeError("flow: mass, Darcy and cell-mean operators must share one P1 pattern")
 
     def _declare(self) -> list[Variable]:
+        v = self._declare_fields()
+        if self.params.stress_exchange == "vertices":  # σ̄ at the cells' vertices instead of cell means
+            new = {"mean_total_stress": Variable(
+                       name="mean_total_stress_vertices", causality=I, location=C, unit="Pa", ncomp=3,
+                       description="σ̄_t from the mechanics (iterate k) at the three vertices of each cell"),
+                   "reference_mean_total_stress": Variable(
+                       name="reference_mean_total_stress_vertices", causality=P, location=C, unit="Pa",
+                       ncomp=3, description="σ̄_t at the start of the step (σ̄ⁿ) at the vertices of each cell")}
+            v = [new.get(x.name, x) for x in v]
+        return v
+
+    def _declare_fields(self) -> list[Variable]:
         return [
             Variable(name="mean_total_stress", causality=I, location=C, unit="Pa",
                      description="σ̄_t from the mechanics (iterate k)"),
@@ -229,7 +272,7 @@ class FlowSolver(ComponentBase):
 
     def set(self, name: str, values) -> None:
         super().set(name, values)
-        if name == "reference_mean_total_stress":
+        if name == self._sig_ref:
             # shared, not copied: live arrays are replaced, never written in place (snapshots
             # then copy the two fields once)
             self._sigma_ref = self._inputs[name]
@@ -264,14 +307,16 @@ class FlowSolver(ComponentBase):
         if key != getattr(self, "_coeff_key", None):
             alpha, kb = self._inputs["biot_alpha"], self._kb()
             w = self._op_A.weights
+            # σ̄ at the vertices is linear in a cell: its α²/K_b and L terms take the consistent mass
+            mass = self._op_M if self._vertices else self._op_avg
             beta = self._beta()
             self._coeff = {
                 "M_S": self._op_M.weights @ (1.0 / self.material.biot_modulus),
                 "A": w @ (self._inputs["permeability"] / self.material.viscosity),
                 "A_b": w @ beta if np.any(beta) else None,
-                "M_K": self._op_avg.weights @ (alpha**2 / kb),
-                "M_L": self._op_avg.weights @ self._stab(),
-                "C_K": self._CK0.data * (alpha / kb)[self._CK0.indices],
+                "M_K": mass.weights @ (alpha**2 / kb),
+                "M_L": mass.weights @ self._stab(),
+                "C_K": self._C0.data * (alpha / kb)[self._C0_cells],
             }
             self._coeff_key = key
         return self._coeff
@@ -321,7 +366,7 @@ class FlowSolver(ComponentBase):
         self._S = S = self._pattern_matrix(S_data)
         # right-hand side operators: rhs = R_n p^n + R_k p^k − C_K (σ̄^k − σ̄^n)
         self._R_n = self._pattern_matrix(Rn_data)
-        C_K = _without_zeros(c["C_K"], self._CK0)
+        C_K = _without_zeros(c["C_K"], self._C0)
         self._C_K, self._C_K_free, self._C_K_D = C_K, C_K[self._free], C_K[self._D]
         self._neg_C_K_free = -self._C_K_free  # b = q − C_K σ̄^k as one accumulating mat-vec
         self._R_k = self._iterate_operator(c)
@@ -345,7 +390,7 @@ class FlowSolver(ComponentBase):
         c = self._step_rhs
         if c is None or c[0] is not self._start_token or not np.array_equal(c[3], pD):
             q = self._R_n @ self._p
-            matvec_add(self._C_K, self._sigma_ref, q)
+            matvec_add(self._C_K, self._sigma_ref.reshape(-1), q)
             q_f = q[self._free]
             q_f -= self._S_fd @ pD
             c = (self._start_token, q_f, q[self._D], pD)
@@ -356,10 +401,10 @@ class FlowSolver(ComponentBase):
         self._check_step(t, dt)
         self._ensure_factor(dt)
         pk = self._inputs["pressure_iterate"]
-        sig = self._inputs["mean_total_stress"]
+        sig = self._inputs[self._sig_in]
         with self.timer("rhs"):
             q_f, q_d, pD = self._step_constants()
-            b = matvec_add(self._neg_C_K_free, sig, q_f.copy())  # = rhs[free]
+            b = matvec_add(self._neg_C_K_free, sig.reshape(-1), q_f.copy())  # = rhs[free]
             if self._R_k is not None:
                 rk = self._R_k @ pk
                 b += rk[self._free]
@@ -369,7 +414,7 @@ class FlowSolver(ComponentBase):
             p[self._free] = self._factor.solve(b)
         if not all_finite(p):
             raise FloatingPointError("flow: non-finite pressure (singular system?)")
-        rhs_d = q_d - self._C_K_D @ sig
+        rhs_d = q_d - self._C_K_D @ sig.reshape(-1)
         if self._R_k is not None:
             rhs_d += rk[self._D]
         self._last_residual = self._S_D @ p - rhs_d
@@ -377,22 +422,26 @@ class FlowSolver(ComponentBase):
         self._p = p
         # live arrays are replaced, never written in place, so σ̄^k can be shared as σ̄^n
         self._sigma_ref = sig
-        self._inputs["reference_mean_total_stress"] = sig
+        self._inputs[self._sig_ref] = sig
         self._start_token = object()
         self._time = t + dt
 
     def setup(self, start_time: float = 0.0) -> None:
         super().setup(start_time)
         self._p = self._inputs["initial_pressure"].copy()
-        self._sigma_ref = self._inputs["reference_mean_total_stress"].copy()
+        self._sigma_ref = self._inputs[self._sig_ref].copy()
         self._start_token = object()
 
     def load_solution(self, t: float, p: NDArray[np.float64], sigma: NDArray[np.float64],
                       residual: NDArray[np.float64] | None = None, dt: float = 1.0) -> None:
         """Accept a pressure and σ̄ computed elsewhere (monolithic reference) at time ``t``."""
+        sigma = np.asarray(sigma, dtype=float)
+        if sigma.shape != self._sigma_ref.shape:
+            raise InputError(f"flow.load_solution: σ̄ of shape {sigma.shape}, '{self._sig_ref}' needs "
+                             f"{self._sigma_ref.shape}")
         self._p = np.asarray(p, dtype=float).copy()
-        self._sigma_ref = np.asarray(sigma, dtype=float).copy()
-        self._inputs["reference_mean_total_stress"] = self._sigma_ref.copy()
+        self._sigma_ref = sigma.copy()
+        self._inputs[self._sig_ref] = self._sigma_ref.copy()
         if residual is not None:
             self._last_residual, self._last_dt = np.asarray(residual, float)[self._D].copy(), dt
         self._start_token = object()

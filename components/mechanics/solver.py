@@ -97,6 +97,27 @@ def _axis_normal(domain: Domain, name: str) -> tuple[int, float]:
     return axis, (1.0 if mid > centre else -1.0)
 
 
+def _vertex_operators(basis: Basis, n_nodes: int) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """(D_v, P_v): div u and a P1 nodal field at the three vertices of every cell.
+
+    Row 3j + a is vertex ``mesh.t[a, j]`` of cell j (skfem maps the reference vertices (0, 0),
+    (1, 0), (0, 1) to ``t[0]``, ``t[1]``, ``t[2]``); div u there is the cell's own (one-sided) value.
+    """
+    mesh = basis.mesh
+    nt = mesh.t.shape[1]
+    vb = Basis(mesh, basis.elem, quadrature=(np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), np.full(3, 1 / 6)))
+    rows = np.arange(3 * nt)
+    vals, cols = [], []
+    for i in range(vb.Nbfun):
+        g = vb.basis[i][0].grad  # (2, 2, cells, vertices)
+        vals.append((g[0, 0] + g[1, 1]).reshape(-1))
+        cols.append(np.repeat(vb.element_dofs[i], 3))
+    D = sp.csr_matrix((np.concatenate(vals), (np.tile(rows, vb.Nbfun), np.concatenate(cols))),
+                      shape=(3 * nt, basis.N))
+    P = sp.csr_matrix((np.ones(3 * nt), (rows, mesh.t.T.reshape(-1))), shape=(3 * nt, n_nodes))
+    return D, P
+
+
 class MechanicsSolver(ComponentBase):
     """Mechanics component behind the :class:`components.interface.Component` interface.
 
@@ -120,7 +141,8 @@ class MechanicsSolver(ComponentBase):
     memoryless = True
     _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
     _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate", "prestress_factor"})
-    _fresh_outputs = frozenset({"mean_total_stress", "volumetric_strain", "strain", "displacement"})
+    _fresh_outputs = frozenset({"mean_total_stress", "volumetric_strain", "strain", "displacement",
+                                "mean_total_stress_vertices"})
 
     def __init__(self, domain: Domain, material: PoroMaterial, params: MechanicsParams) -> None:
         if material.n_cells != domain.n_cells:
@@ -155,8 +177,12 @@ class MechanicsSolver(ComponentBase):
         self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
         self._build_constraints()
         self._f_traction = self._traction_vector()
-        self._DvolT = (self._Dvol @ self._T).tocsr()  # σ̄ from the reduced solution
-        self._Dvol_uD = self._Dvol @ self._u_D
+        # σ̄ from the reduced solution: (div operator, p operator, rows per cell), per exchange form
+        self._stress_forms = {"cell": (self._Dvol, self._Pbar)}
+        if params.element == "P2":
+            self._stress_forms["vertices"] = _vertex_operators(self.basis, domain.n_nodes)
+        self._stress_cache: dict[str, tuple] = {}
+        self._stress_red = {k: ((D @ self._T).tocsr(), D @ self._u_D) for k, (D, _) in self._stress_forms.items()}
         self._set_u(np.zeros(self.ndof))
         self._factor: Factorization | None = None
         self.n_factorizations = 0
@@ -199,6 +225,10 @@ class MechanicsSolver(ComponentBase):
         v.append(Variable(name="prestress_factor", causality=I, location=C, unit="1",
                           description="ζ_in in [0, 1]: scales the in-situ prestress of a cell "
                                       "(times ρ when prestress_follows_damage is true)", lower=0.0))
+        if self.params.element == "P2":  # div u is linear in a P2 cell: the exact exchange
+            v.append(Variable(name="mean_total_stress_vertices", causality=O, location=C, unit="Pa", ncomp=3,
+                              description="σ̄_t at the three vertices of each cell, in the cell's vertex "
+                                          "order (linear in the cell: with P2 the exact fixed-stress input)"))
         return v
 
     # -- data exchange -------------------------------------------------------------------
@@ -342,11 +372,16 @@ class MechanicsSolver(ComponentBase):
         if not all_finite(x):
             raise FloatingPointError("mechanics: non-finite displacement (singular system?)")
         self._x, self._u_full = x, None  # the full displacement is recovered when asked for
+        self._reduced = True
 
     def _set_u(self, u: NDArray[np.float64]) -> None:
-        """Take a full displacement u = T ũ + u_D (owned by the caller no longer) and its ũ."""
+        """Take a full displacement u (no longer owned by the caller) and its ũ.
+
+        Outputs come from ũ if u = T ũ + u_D exactly (a solution, or a state of one), else from u.
+        """
         self._u_full = u
         self._x = np.where(self._rep >= 0, u[np.maximum(self._rep, 0)], 0.0)
+        self._reduced = bool(np.array_equal(self._T @ self._x + self._u_D, u))
 
     @property
     def _u(self) -> NDArray[np.float64]:
@@ -376,7 +411,9 @@ class MechanicsSolver(ComponentBase):
     # -- outputs -------------------------------------------------------------------------
     def _output(self, name: str) -> NDArray[np.float64]:
         if name == "mean_total_stress":  # from the reduced solution: needs no full displacement
-            return self._mean_total_stress()
+            return self._mean_total_stress("cell")
+        if name == "mean_total_stress_vertices":
+            return self._mean_total_stress("vertices").reshape(self.n_cells, 3)
         u = self._u
         if name == "displacement":
             nd = self.basis.nodal_dofs
@@ -390,29 +427,38 @@ class MechanicsSolver(ComponentBase):
             return np.asarray(u[self._plate_dofs[i][0]]) if self._plate_dofs[i].size else np.asarray(0.0)
         raise InputError(f"mechanics: no output '{name}'")  # pragma: no cover
 
-    def _stress_operators(self) -> tuple[NDArray[np.float64], sp.csr_matrix, sp.csr_matrix]:
+    def _stress_operators(self, form: str, reduced: bool = True
+                          ) -> tuple[NDArray[np.float64], sp.csr_matrix, sp.csr_matrix]:
         """(c, S_u, S_p) with σ̄_t = c + S_u ũ + S_p p, rebuilt only when an input other than p changes.
 
-        From σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ with ε_v = D_vol (T ũ + u_D): c = ζσ̄0 + ρK_b D_vol u_D,
-        S_u = diag(ρK_b) D_vol T, S_p = −diag(α) P̄; row scalings of fixed patterns.
+        From σ̄_t = ζσ̄0 + ρK_b ε_v − α p with ε_v = D (T ũ + u_D): c = ζσ̄0 + ρK_b D u_D,
+        S_u = diag(ρK_b) D T, S_p = −diag(α) P; row scalings of fixed patterns. ``form`` "cell":
+        D, P give cell means (one row per cell); "vertices": div u and p at the three vertices of
+        each cell (rows 3j + a), where a P2 σ̄_t, linear in the cell, is known exactly. With
+        ``reduced`` False, S_u acts on the full u instead (c = ζσ̄0, S_u = diag(ρK_b) D).
         """
-        key = self._versions(*(k for k in self._inputs if k != "pressure"))
-        if key != getattr(self, "_stress_key", None):
+        key = (form, reduced, *self._versions(*(k for k in self._inputs if k != "pressure")))
+        cache = self._stress_cache
+        if cache.get((form, reduced), (None,))[0] != key:
             s0 = self._prestress()
             kd = self._inputs["stiffness_factor"] * self.material.K_b
             alpha = self._inputs["biot_alpha"]
-            S_u, S_p = self._DvolT.copy(), self._Pbar.copy()
+            D, P = self._stress_forms[form]
+            DT, D_uD = self._stress_red[form] if reduced else (D, np.zeros(D.shape[0]))
+            per_cell = DT.shape[0] // self.n_cells
+            if per_cell > 1:
+                kd, alpha = np.repeat(kd, per_cell), np.repeat(alpha, per_cell)
+            S_u, S_p = DT.copy(), P.copy()
             S_u.data *= np.repeat(kd, np.diff(S_u.indptr))
             S_p.data *= np.repeat(-alpha, np.diff(S_p.indptr))
-            c = (s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0 + kd * self._Dvol_uD
-            self._stress_ops = (c, S_u, S_p)
-            self._stress_key = key
-        return self._stress_ops
+            c = np.repeat((s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0, per_cell) + kd * D_uD
+            cache[form, reduced] = (key, (c, S_u, S_p))
+        return cache[form, reduced][1]
 
-    def _mean_total_stress(self) -> NDArray[np.float64]:
-        """σ̄_t = ζσ̄0 + ρK_b ε_v − α p̄ per cell (module docstring): two passes, one fresh array."""
-        c, S_u, S_p = self._stress_operators()
-        out = matvec_add(S_u, self._x, c.copy())
+    def _mean_total_stress(self, form: str) -> NDArray[np.float64]:
+        """σ̄_t = ζσ̄0 + ρK_b ε_v − α p (module docstring) as a fresh vector: two accumulating passes."""
+        c, S_u, S_p = self._stress_operators(form, self._reduced)
+        out = matvec_add(S_u, self._x if self._reduced else self._u, c.copy())
         return matvec_add(S_p, self._inputs["pressure"], out)
 
     def p_cell_mean(self, p: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -64,3 +64,55 @@ def test_split_factorises_once_while_matrices_fixed(make_mandel):
     sim.run(dt=20.0, n_steps=1)
     assert sim.flow.n_factorizations == 2  # Δt changed
     assert sim.mechanics.n_factorizations == 1
+
+
+def _mandel_p2(coupling, stress_exchange="vertices", element="P2"):
+    """Mandel's quarter specimen (conftest's set) with P2 mechanics, h = 5 m."""
+    from components import exact
+    from components.flow import FlowParams
+    from components.materials import PoroMaterial
+    from components.mechanics import MechanicsParams, RigidPlate, Roller
+    from components.mesh import rectangle
+    from coupler import Simulation
+    from tests.conftest import MANDEL as m
+
+    d = rectangle(m["a"], m["b"], 5.0)
+    consts = exact.BiotConstants(lam=m["lam"], mu=m["mu"], alpha=m["alpha"], biot_modulus=m["biot_modulus"],
+                                 permeability=m["permeability"], viscosity=m["viscosity"])
+    mat = PoroMaterial.uniform(d.n_cells, E=consts.E, nu=consts.nu, alpha=m["alpha"],
+                               biot_modulus=m["biot_modulus"], permeability=m["permeability"],
+                               viscosity=m["viscosity"])
+    mech = MechanicsParams(element=element, equilibrate_at_start=True, boundary_conditions=(
+        Roller(boundary="left"), Roller(boundary="bottom"), RigidPlate(boundary="top", force=m["force"])))
+    return Simulation.build(d, mat, mech, FlowParams(drained=("right",), stress_exchange=stress_exchange),
+                            coupling, initial_pressure=exact.mandel_initial_pressure(a=m["a"], force=m["force"],
+                                                                                   consts=consts))
+
+
+@pytest.fixture(scope="module")
+def mandel_p2_monolithic():
+    mono = _mandel_p2(CouplingSettings(scheme="monolithic"), stress_exchange="cell_mean")
+    mono.run(times=np.linspace(0, 500.0, 11)[1:])
+    return mono
+
+
+@pytest.mark.parametrize("acceleration", ["none", "anderson"])
+def test_p2_split_with_vertex_stress_matches_monolithic(mandel_p2_monolithic, acceleration):
+    split = _mandel_p2(CouplingSettings(scheme="fixed_stress", acceleration=acceleration, rel_tol=1e-10))
+    split.run(times=np.linspace(0, 500.0, 11)[1:])
+    # the same bound and reason as for P1 above (measured 2.6e-10 / 1.4e-9 on pressure)
+    for name in ("pressure", "displacement", "mean_total_stress"):
+        assert _rel(split.field(name), mandel_p2_monolithic.field(name)) < 1e-7, name
+
+
+def test_p2_split_with_cell_means_does_not(mandel_p2_monolithic):
+    # the cell-mean exchange integrates the linear div u of a P2 cell as its mean: it converges
+    # to another discrete solution (3.6e-4 off in pressure here), which is why "vertices" exists
+    split = _mandel_p2(CouplingSettings(scheme="fixed_stress", rel_tol=1e-10), stress_exchange="cell_mean")
+    split.run(times=np.linspace(0, 500.0, 11)[1:])
+    assert _rel(split.field("pressure"), mandel_p2_monolithic.field("pressure")) > 1e-5
+
+
+def test_vertex_stress_needs_a_mechanics_that_outputs_it():
+    with pytest.raises(ValueError, match="mean_total_stress_vertices"):
+        _mandel_p2(CouplingSettings(scheme="fixed_stress"), element="P1")

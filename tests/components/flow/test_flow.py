@@ -56,3 +56,39 @@ def test_invalid_params_named():
         FlowParams(stabilisation="bogus")
     with pytest.raises(ValueError, match=r"flow\.stabilisation_scale = -1"):
         FlowParams(stabilisation_scale=-1)
+
+
+def test_vertex_source_integrates_a_linear_stress_exactly():
+    # ∫ s ψ_i for s linear in each cell, from its vertex values, against skfem's own quadrature
+    # (order 2 is exact for linear × linear); a field linear in every cell but not continuous
+    from skfem import Basis, ElementTriP1, LinearForm
+
+    from components.flow.solver import _vertex_source_operator
+
+    d = rectangle(2.0, 1.0, 0.25)
+    m = d.mesh
+    rng = np.random.default_rng(7)
+    coef = rng.normal(size=(3, m.t.shape[1]))  # s = a + b x + c y, different in every cell
+    xv = m.p[:, m.t]  # (2, 3, cells)
+    s_vert = (coef[0] + coef[1] * xv[0] + coef[2] * xv[1]).T  # (cells, 3)
+    basis = Basis(m, ElementTriP1(), intorder=2)
+
+    @LinearForm
+    def source(v, w):
+        c = coef[:, w.idx] if hasattr(w, "idx") else coef
+        return (c[0][:, None] + c[1][:, None] * w.x[0] + c[2][:, None] * w.x[1]) * v
+
+    expected = source.assemble(basis)
+    got = _vertex_source_operator(m, d.areas) @ s_vert.reshape(-1)
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-13 * np.abs(expected).max())
+
+
+def test_vertex_exchange_declares_vertex_stress_only():
+    f = _flow(stress_exchange="vertices")
+    v = f.variables
+    assert v["mean_total_stress_vertices"].ncomp == 3
+    assert "mean_total_stress" not in v
+    assert v["reference_mean_total_stress_vertices"].ncomp == 3
+    assert "reference_mean_total_stress" not in v
+    with pytest.raises(ValueError, match=r"flow\.stress_exchange = 'nodes'"):
+        FlowParams(stress_exchange="nodes")

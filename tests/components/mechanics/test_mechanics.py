@@ -214,3 +214,40 @@ def test_prestress_factor_rolls_back_with_the_state_and_is_not_aliased():
 def test_prestress_follows_damage_accepts_only_true_false_open():
     with pytest.raises(ValueError, match="prestress_follows_damage = 'closed'"):
         MechanicsParams(prestress_follows_damage="closed")
+
+
+def _p2_with_field(u_of_x, p_of_x=None):
+    """P2 solver holding the interpolant of u_of_x (a P2-exact field) and a nodal pressure."""
+    from skfem import Basis
+
+    m, mat = _solver(OEDO, element="P2", size=0.5)
+    # L2 projection with an exact (order-4) mass matrix: exact for a quadratic field; same dofs
+    u = Basis(m.domain.mesh, m.basis.elem, intorder=4).project(u_of_x)
+    m.load_solution(0.0, u)
+    x = m.domain.mesh.p
+    if p_of_x is not None:
+        m.set("pressure", p_of_x(x))
+    return m, mat
+
+
+def test_p2_vertex_stress_is_the_pointwise_value_at_each_vertex():
+    # u = (x², xy): div u = 3x, linear in every cell; p = y: σ̄_t(x) = K_b·3x − α·y exactly
+    m, mat = _p2_with_field(lambda x: np.array([x[0] ** 2, x[0] * x[1]]), lambda x: x[1])
+    sv = m.get("mean_total_stress_vertices")
+    xv = m.domain.mesh.p[:, m.domain.mesh.t]  # (2, 3, cells): vertex a of cell j
+    expected = (mat.K_b[0] * 3 * xv[0] - 0.8 * xv[1]).T
+    # exact to round-off of the projection and of the basis gradients (1e-9 of the largest value)
+    np.testing.assert_allclose(sv, expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+def test_p2_vertex_stress_averages_to_the_cell_mean():
+    # a linear function's cell mean is the mean of its vertex values: the two outputs agree
+    m, _ = _p2_with_field(lambda x: np.array([np.sin(x[0]) * x[1], x[0] ** 2 - x[1] ** 3]),
+                          lambda x: 1e5 * np.cos(x[0] + x[1]))
+    sv, sc = m.get("mean_total_stress_vertices"), m.get("mean_total_stress")
+    np.testing.assert_allclose(sv.mean(axis=1), sc, rtol=0, atol=1e-12 * np.abs(sc).max())
+
+
+def test_p1_mechanics_declares_no_vertex_stress():
+    m, _ = _solver(OEDO, element="P1")
+    assert "mean_total_stress_vertices" not in m.variables
