@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import csv
 import functools
+import os
 import sys
 import time
 from pathlib import Path
@@ -110,7 +111,8 @@ def profile(nx: int, warmup: int, steps: int) -> dict:
         timer.on = False
     finally:
         restore(saved)
-    row = {"unknowns": int(sim.mechanics.ndof + sim.domain.n_nodes), "iterations": its}
+    row = {"unknowns": int(sim.mechanics.ndof + sim.domain.n_nodes), "iterations": its,
+           **operator_sizes(sim)}
     step = timer.totals["step"]
     for lab in LABELS:
         row[lab] = 1e3 * timer.totals[lab] / its
@@ -121,10 +123,23 @@ def profile(nx: int, warmup: int, steps: int) -> dict:
     return row
 
 
+def operator_sizes(sim) -> dict:
+    """Nonzeros of the sparse operators one iteration applies (the components' own, read-only)."""
+    m, f = sim.mechanics, sim.flow
+    sizes = {}
+    if hasattr(m, "_stress_operators"):  # this version; earlier ones did not keep them
+        _, S_u, S_p = m._stress_operators("cell")
+        sizes["nonzeros: mechanics right-hand side"] = m._TtB.nnz
+        sizes["nonzeros: mechanics σ̄"] = S_u.nnz + S_p.nnz
+        sizes["nonzeros: flow right-hand side"] = f._neg_C_K_free.nnz
+    return sizes
+
+
 def median_rows(runs: list[dict]) -> dict:
     if len({r["iterations"] for r in runs}) != 1:
         raise RuntimeError("iteration counts differ between repeats")
-    return {k: (runs[0][k] if k in ("unknowns", "iterations") else float(np.median([r[k] for r in runs])))
+    return {k: (runs[0][k] if k in ("unknowns", "iterations") or k.startswith("nonzeros")
+                else float(np.median([r[k] for r in runs])))
             for k in runs[0]}
 
 
@@ -152,12 +167,15 @@ def write(rows: list[dict], args) -> None:
         "|---|" + "---|" * len(rows),
     ]
     for k in keys:
-        if k in ("unknowns",):
+        if k in ("unknowns", "load_start", "load_end"):
             continue
-        fmt = "{:d}" if k == "iterations" else "{:.2f}"
+        fmt = "{:,d}" if k == "iterations" or k.startswith("nonzeros") else "{:.2f}"
         name = f"**{k}**" if k in ("all but linear solves", "total per iteration") else k
         lines.append(f"| {name} | " + " | ".join(fmt.format(r[k]) for r in rows) + " |")
     lines += [
+        "",
+        "1-min load average of the machine (2 cores) at the start and end of each size: "
+        + ", ".join(f"{r['load_start']:.1f}–{r['load_end']:.1f}" for r in rows) + ".",
         "",
         "Share of everything but the linear solves in a warm iteration: "
         + ", ".join(f"{100 * r['all but linear solves'] / r['total per iteration']:.1f} % at {r['unknowns']:,}"
@@ -176,7 +194,9 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for nx in args.sizes:
+        load0 = os.getloadavg()[0]
         row = median_rows([profile(nx, args.warmup, args.steps) for _ in range(args.repeats)])
+        row["load_start"], row["load_end"] = load0, os.getloadavg()[0]  # 1-min load average
         rows.append(row)
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     DOCS.mkdir(exist_ok=True)

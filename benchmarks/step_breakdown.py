@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import platform
 import subprocess
 import time
@@ -40,8 +41,6 @@ def machine() -> str:
             if line.startswith("Model name"))
     except StopIteration:
         cpu = platform.processor() or "unknown CPU"
-    import os
-
     return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()}"
 
 
@@ -100,12 +99,15 @@ def measure(nx: int, steps: int) -> dict:
 
 def run_size(nx: int, steps: int, repeats: int) -> dict:
     """Median over ``repeats`` fresh runs of every timing column (iterations must agree)."""
+    load0 = os.getloadavg()[0]
     runs = [measure(nx, steps) for _ in range(repeats)]
+    load1 = os.getloadavg()[0]
     if len({r["iterations_per_step"] for r in runs}) != 1:
         raise RuntimeError(f"nx={nx}: iteration counts differ between repeats")
     row = {k: (runs[0][k] if k in ("unknowns", "nodes", "steps", "iterations_per_step")
                else float(np.median([r[k] for r in runs]))) for k in runs[0]}
     row["repeats"] = repeats
+    row["load_start"], row["load_end"] = load0, load1  # 1-min load average of the machine
     return row
 
 
@@ -150,8 +152,8 @@ def verdict(rows: list[dict]) -> list[str]:
 def read_csv(path: Path) -> list[dict]:
     """Rows written by :func:`main`, with their numbers parsed."""
     with open(path, newline="") as fh:
-        return [{k: (int(v) if k in ("unknowns", "nodes", "steps", "repeats") else float(v)) for k, v in r.items()}
-                for r in csv.DictReader(fh)]
+        return [{k: (int(v) if k in ("unknowns", "nodes", "steps", "repeats") else float(v))
+                 for k, v in r.items() if v != ""} for r in csv.DictReader(fh)]
 
 
 def main() -> None:
@@ -191,6 +193,9 @@ def write_markdown(rows: list[dict], steps: int, repeats: int) -> None:
         "",
         "Produced by `python benchmarks/step_breakdown.py`; raw numbers in `step-breakdown.csv`.",
         f"Machine: {machine()} (shared with other jobs while measured).",
+        "1-min load average of the machine at the start and end of each size (2 cores; above 2, other",
+        "jobs competed for the cores and the memory bus): "
+        + ", ".join(f"{r['load_start']:.1f}–{r['load_end']:.1f}" for r in rows if "load_start" in r) + ".",
         "",
         "Mandel (P1-P1, fixed-stress + AA(5), rel. tol 1e-8), "
         f"{steps} steps of 25 s per size from the undrained state; times summed over those steps "
@@ -225,25 +230,38 @@ def write_markdown(rows: list[dict], steps: int, repeats: int) -> None:
         "",
         *verdict(rows),
         "",
-        "Reading: the measure is unchanged from earlier versions of this file (the same script at",
-        "commit 63aae6a reported 28.8 % at 1.1e5 and 25.1 % at 1.1e6 unknowns, wall time, one run, on a",
-        "quieter machine: a step at 1.1e5 took 0.36 s of wall time then). What changed since: the",
-        "mechanics is not rolled back between passes, the flow restores only the fields a pass",
-        "replaced, its step matrices are summed on the fixed P1 pattern with the Δt-independent parts",
-        "kept, R_n pⁿ and S_fd p_D are computed once per step, Anderson makes one pass over V per",
-        "iteration and weights its fit instead of scaling copies, and the convergence measures and the",
-        "mean total stress are evaluated once per iteration.",
-        "Plain, Aitken and reuse iterations are bit-for-bit unchanged; Anderson without reuse differs",
-        "only by rounding in its Gram matrix (same iteration counts on every test problem).",
+        "Reading. The measure is the one of earlier versions of this file: this file at commit 7906784",
+        "reported 20.4 % / 15.1 % (wall) and 20.1 % / 14.9 % (CPU) at 1.1e5 / 1.1e6 unknowns, measured",
+        "with less load on the machine (at commit 63aae6a: 28.8 % / 25.1 %). Changed since 7906784, with",
+        "the same iteration counts and results equal to rounding: the mechanics keeps its reduced",
+        "solution ũ and evaluates σ̄ = c + S_u ũ + S_p p with two accumulating mat-vecs (no full",
+        "displacement T ũ + u_D per iteration, no temporaries); its right-hand side is one accumulating",
+        "mat-vec; the flow folds R_n pⁿ + C_K σ̄ⁿ − S_fd p_D into one constant per step and does one",
+        "accumulating mat-vec per iteration; finiteness checks are one dot product; Anderson weights its",
+        "residual per block; snapshots copy arrays shared by two fields once",
+        "(`docs/design.md`, \"No repeated work in the loop\").",
         "",
-        "What is left outside the solves is mostly memory traffic rather than Python: per iteration a",
-        "few dozen passes over vectors of 1e5–1e6 entries (mechanics right-hand side and displacement,",
-        "mean total stress, flow right-hand side, the flow rollback, Anderson's V and W, the residual).",
-        "After each back-substitution has streamed its factor through the caches, these passes come from",
-        "main memory, and on this shared machine other jobs compete for the memory bus, so they cost more",
-        "than in a warm loop while the back-substitutions, memory-bound already, slow down less. The",
-        "ratio therefore depends on the load of the machine; it improves with size because the solves",
-        "grow faster than the vectors.",
+        "What that bought is smaller than the load swings of this shared machine, so it was measured",
+        "side by side: `benchmarks/iteration_profile.py` (a warm iteration, CPU time per method) at",
+        "1.1e5 unknowns, run alternately from commit 3c2fd41 (before) and from this version under the",
+        "same load (7–9 on 2 cores), gave 6.71 and 6.96 ms before against 6.26 and 6.03 ms after for",
+        "everything but the back-substitutions (−10 %). The tables above are one run of this version",
+        "under the load stated at the top, higher than for the 7906784 run; the first step's flow",
+        "assembly and factorisation varied most between the two runs (at 1.1e6 unknowns 0.65 s and",
+        "1.3 s of CPU here against 0.47 s and 3.1 s there), and a cheaper factorisation alone raises",
+        "the fraction, since it is counted with the linear solves.",
+        "",
+        "Why 10 % is not reached, from `docs/iteration-profile.md` (times and nonzeros): what is left",
+        "is memory traffic in sparse mat-vecs and vector passes whose data the back-substitutions have",
+        "evicted from the caches.",
+        "Per iteration the mechanics needs 1.0e6 nonzeros at 1.1e5 unknowns (right-hand side TᵀB p,",
+        "0.49e6; σ̄ from ũ and p, 0.50e6), the flow 0.22e6, and Anderson reads its five V and five W",
+        "vectors once each; on this machine a cold nonzero costs about 2 ns, so these alone are ≈ 3.7 ms",
+        "against ≈ 24 ms of back-substitutions. Left to try: for P1 only, B = Dᵀ diag(α|T|) P̄ would let",
+        "the right-hand side reuse P̄ p and Dᵀ (−20 % of the mechanics' nonzeros); restoring the flow's",
+        "snapshot lazily (most restored fields are overwritten before they are read); fused kernels",
+        "(compiled code) for Anderson's two passes; and, for this 3-step measure, assembling the flow's",
+        "Δt-independent coefficients when the inputs are set instead of in the first step.",
     ]
     (DOCS / "step-breakdown.md").write_text("\n".join(lines) + "\n")
 
