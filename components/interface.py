@@ -51,7 +51,9 @@ def all_finite(a: NDArray[np.float64]) -> bool:
     overflowing (or non-finite) sum of squares needs the entry-wise check.
     """
     v = np.ravel(a)
-    if np.isfinite(v @ v):
+    with np.errstate(over="ignore", invalid="ignore"):  # an overflow only sends us to the full check
+        s = v @ v
+    if np.isfinite(s):
         return True
     return bool(np.all(np.isfinite(v)))
 

@@ -177,11 +177,11 @@ class MechanicsSolver(ComponentBase):
         self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
         self._build_constraints()
         self._f_traction = self._traction_vector()
-        # σ̄ from the reduced solution: (div operator, p operator, rows per cell), per exchange form
+        # σ̄ per exchange form: (div u operator, p operator) on the full dofs, and (D T, D u_D) for ũ
         self._stress_forms = {"cell": (self._Dvol, self._Pbar)}
         if params.element == "P2":
             self._stress_forms["vertices"] = _vertex_operators(self.basis, domain.n_nodes)
-        self._stress_cache: dict[str, tuple] = {}
+        self._stress_cache: dict[tuple[str, bool], tuple] = {}
         self._stress_red = {k: ((D @ self._T).tocsr(), D @ self._u_D) for k, (D, _) in self._stress_forms.items()}
         self._set_u(np.zeros(self.ndof))
         self._factor: Factorization | None = None

@@ -107,3 +107,19 @@ def test_every_output_is_returned_as_an_unshared_array(pair):
             keep = first.copy()
             first[...] = -7.0
             assert np.array_equal(c.get(name), keep), f"{c.name}.{name}"
+
+
+def test_all_finite_finds_nan_and_inf_and_tolerates_huge_values():
+    from components.interface import all_finite
+
+    x = np.linspace(-1.0, 1.0, 1001)
+    assert all_finite(x)
+    for bad in (np.nan, np.inf, -np.inf):
+        y = x.copy()
+        y[517] = bad
+        assert not all_finite(y), bad
+    assert all_finite(np.full(10, 1e300))  # the sum of squares overflows; the values do not
+    with pytest.raises(InputError, match="non-finite value at index 3"):
+        FlowSolver(rectangle(1.0, 1.0, 0.5), PoroMaterial.uniform(
+            8, E=1e9, nu=0.3, alpha=0.9, biot_modulus=1e10, permeability=1e-15, viscosity=1e-3),
+            FlowParams()).set("initial_pressure", np.array([0.0, 1.0, 2.0, np.nan, 4.0, 5.0, 6.0, 7.0, 8.0]))

@@ -67,3 +67,25 @@ def test_weights_are_refused_with_reuse():
     x = np.ones(4)
     with pytest.raises(ValueError, match="weights need reuse = 0"):
         acc.update(x, 2 * x, weights=np.ones(4))
+
+
+def test_block_weights_give_the_iteration_of_the_weight_vector(rng):
+    # the coupler passes one weight per block; the products, and so the iterates, are the same
+    # bits as with the expanded vector
+    from coupler.acceleration import BlockWeights
+
+    H, scale = _linear_map(rng)
+    blocks = BlockWeights(stops=(30, 70), values=(1.0 / 1e6, 1.0))
+    runs = []
+    for weights in (1.0 / scale, blocks):
+        acc = Anderson(depth=3)
+        acc.start_step()
+        x, xs = scale * np.ones(scale.size), []
+        for _ in range(6):
+            x = acc.update(x, H(x), weights=weights)
+            xs.append(x)
+        runs.append(xs)
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
+    with pytest.raises(ValueError, match="blocks end at 70"):
+        blocks.multiply(np.ones(5))

@@ -66,3 +66,31 @@ def test_step_matches_independently_assembled_system(rng, biot_modulus, alpha_ze
         t += dt
         # two direct solves of the same SPD system (cond ≲ 1e6 here) agree to ~1e-10 relative
         np.testing.assert_allclose(f.get("pressure"), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
+
+
+def test_step_constants_follow_the_start_of_step_values(rng):
+    # pⁿ and σ̄ⁿ enter through a constant cached per step: a rollback to the same snapshot may
+    # reuse it, a new σ̄ⁿ or another snapshot must not
+    d = rectangle(1.0, 1.0, 0.25)
+    mat = PoroMaterial.uniform(d.n_cells, E=1e9, nu=0.25, alpha=0.8, biot_modulus=1e9,
+                               permeability=1e-13, viscosity=1e-3)
+    f = FlowSolver(d, mat, FlowParams(well="left", drained=("right",)))
+    f.set("stabilisation_scale", 0.0)
+    f.set("well_pressure", 1e6)
+    f.setup(0.0)
+    f.do_step(0.0, 5.0)
+    start = f.get_state()
+    pn = f.get("pressure")
+    for sig_n in (f.get("reference_mean_total_stress"), rng.uniform(-1e6, 0, d.n_cells), None):
+        f.set_state(start)
+        if sig_n is None:  # back to the snapshot's own σ̄ⁿ
+            sig_n = start.fields["sigma_ref"].copy()
+        else:
+            f.set("reference_mean_total_stress", sig_n)
+        pk, sig = rng.uniform(0, 1e6, d.n_nodes), rng.uniform(-1e6, 0, d.n_cells)
+        f.set("pressure_iterate", pk)
+        f.set("mean_total_stress", sig)
+        expected = _reference_step(f, 5.0, pn, pk, sig, sig_n)
+        f.do_step(5.0, 5.0)
+        # as above: two direct solves of one SPD system
+        np.testing.assert_allclose(f.get("pressure"), expected, rtol=0, atol=1e-9 * np.abs(expected).max())
