@@ -41,7 +41,20 @@ __all__ = [
     "Variable",
     "all_finite",
     "copy_once",
+    "mean_stress_names",
 ]
+
+
+def mean_stress_names(flow: Any) -> tuple[str, str]:
+    """Names of the σ̄ input and its reference σ̄ⁿ that ``flow`` integrates.
+
+    ``("mean_total_stress_vertices", "reference_mean_total_stress_vertices")`` when the flow
+    takes σ̄ at the cells' vertices (``FlowParams(stress_exchange="vertices")``, exact for P2
+    mechanics), else the cell means. The mechanics outputs σ̄ under the same input name.
+    """
+    if "mean_total_stress_vertices" in flow.variables:
+        return "mean_total_stress_vertices", "reference_mean_total_stress_vertices"
+    return "mean_total_stress", "reference_mean_total_stress"
 
 
 def all_finite(a: NDArray[np.float64]) -> bool:

@@ -311,7 +311,15 @@ def build_flow_params(scene: Scene) -> FlowParams:
         stabilisation_scale=f.stabilisation_scale,
         bulk_modulus=f.bulk_modulus,  # type: ignore[arg-type]
         pressure_stabilisation=f.pressure_stabilisation,
+        stress_exchange=resolved_stress_exchange(scene),  # type: ignore[arg-type]
     )
+
+
+def resolved_stress_exchange(scene: Scene) -> str:
+    """``flow.stress_exchange`` with ``auto`` resolved: vertex values for P2 mechanics, else cell means."""
+    if scene.flow.stress_exchange != "auto":
+        return scene.flow.stress_exchange
+    return "vertices" if scene.mechanics.element == "P2" else "cell_mean"
 
 
 def build_schedule(scene: Scene) -> WellSchedule:

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 from threadpoolctl import ThreadpoolController
 
-from components.interface import Causality, Component, ComponentState
+from components.interface import Causality, Component, ComponentState, mean_stress_names
 from components.timing import PhaseTimer
 
 from .acceleration import BlockWeights, make_acceleration
@@ -87,18 +87,15 @@ class SplitCoupler:
         The flow declares which form it integrates (``FlowParams.stress_exchange``); the
         mechanics must output that form, else this raises before any compute.
         """
-        vert = "mean_total_stress_vertices"
-        if vert in flow.variables:
-            out = mechanics.variables.get(vert)
+        self._sig_in, self._sig_ref = mean_stress_names(flow)
+        self._sig_out = self._sig_in
+        if self._sig_in.endswith("_vertices"):
+            out = mechanics.variables.get(self._sig_in)
             if out is None or out.causality is not Causality.OUTPUT:
-                raise ValueError(f"the flow takes '{vert}' (FlowParams(stress_exchange='vertices')) but the "
-                                 "mechanics has no such output (P2 mechanics provides it; P1 needs 'cell_mean')")
-            self._sig_in = self._sig_out = vert
-            self._sig_ref = "reference_mean_total_stress_vertices"
+                raise ValueError(f"the flow takes '{self._sig_in}' (FlowParams(stress_exchange='vertices')) but "
+                                 "the mechanics has no such output (P2 mechanics provides it; P1 needs 'cell_mean')")
             self._sig_shape: tuple[int, ...] = (flow.n_cells, 3)
         else:
-            self._sig_in = self._sig_out = "mean_total_stress"
-            self._sig_ref = "reference_mean_total_stress"
             self._sig_shape = (flow.n_cells,)
         self._n_s = int(np.prod(self._sig_shape))
 

@@ -25,6 +25,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from components.flow import FlowSolver
+from components.interface import mean_stress_names
 from components.mechanics import MechanicsSolver
 
 from .settings import CouplingSettings, StepReport
@@ -47,6 +48,8 @@ class MonolithicCoupler:
         if not (isinstance(mechanics, MechanicsSolver) and isinstance(flow, FlowSolver)):
             raise TypeError("the monolithic reference needs the in-process solvers (not FMUs)")
         self.mechanics, self.flow = mechanics, flow
+        # the σ̄ form the flow records as its reference (cell means, or vertex values for P2)
+        self._sig_in, self._sig_ref = mean_stress_names(flow)
         self.settings = settings or CouplingSettings(scheme="monolithic")
         self.reports: list[StepReport] = []
         self._key: str | None = None
@@ -56,9 +59,9 @@ class MonolithicCoupler:
         p0 = self.flow.get("initial_pressure")
         self.mechanics.set("pressure", p0)
         self.mechanics.setup(start_time)
-        sigma0 = self.mechanics.get("mean_total_stress")
-        self.flow.set("reference_mean_total_stress", sigma0)
-        self.flow.set("mean_total_stress", sigma0)
+        sigma0 = self.mechanics.get(self._sig_in)
+        self.flow.set(self._sig_ref, sigma0)
+        self.flow.set(self._sig_in, sigma0)
         self.flow.set("pressure_iterate", p0)
         self.flow.setup(start_time)
 
@@ -114,7 +117,7 @@ class MonolithicCoupler:
         m.set("pressure", p)
         m.load_solution(t + dt, u)
         resid = self._S @ p - (fs.M_S + fs.A_beta) @ pn + ms.B.T @ (u - un)
-        f.load_solution(t + dt, p, m.get("mean_total_stress"), residual=resid, dt=dt)
+        f.load_solution(t + dt, p, m.get(self._sig_in), residual=resid, dt=dt)
         report = StepReport(time=t + dt, dt=dt, iterations=1, converged=True)
         self.reports.append(report)
         return report

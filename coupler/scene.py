@@ -911,6 +911,10 @@ class Flow:
     stabilisation_scale: float = param(Number(ge=0), 1.0)
     bulk_modulus: str = param(Choice(("3d", "2d", "oedometric")), "3d")
     pressure_stabilisation: float = param(Number(ge=0), 0.0)
+    stress_exchange: str = param(
+        Choice(("auto", "cell_mean", "vertices")), "auto",
+        "σ̄ the split exchanges: 'vertices' (linear in the cell, exact for P2 mechanics), 'cell_mean'"
+        " (exact for P1); 'auto' = vertices with mechanics.element = 'P2'")
 
 
 _CS = CouplingSettings()
@@ -1100,6 +1104,9 @@ class Scene:
             issues.add("topology.delta", _ABSENT, "topology.enabled needs a [fault] section or topology.delta (δ)")
         if self.coupling.scheme == "undrained" and math.isinf(self.material.biot_modulus):
             issues.add("coupling.scheme", "undrained", "needs a finite material.biot_modulus")
+        if self.flow.stress_exchange == "vertices" and self.mechanics.element != "P2":
+            issues.add("flow.stress_exchange", "vertices",
+                       "needs mechanics.element = 'P2' (P1 mechanics outputs cell means only; use 'cell_mean')")
         if self.well is not None and self.boundary("well").flow == "drained":
             issues.add("boundaries.well.flow", "drained", "the well boundary has the schedule pressure")
 

@@ -337,3 +337,22 @@ def test_well_segment_and_disc() -> None:
     disc = build_components(load_scene(TERZAGHI, [("well", {"center": [0.5, 5.0], "radius": 0.6})]))
     assert disc.domain.regions["well"].size > 0
     assert "well" not in disc.domain.boundaries
+
+
+# -- σ̄ exchange form -------------------------------------------------------------------------
+def test_p2_scenes_exchange_vertex_stress_by_default() -> None:
+    from coupler.build import build_flow_params
+
+    p1 = load_scene(MANDEL)
+    p2 = load_scene(MANDEL, [("mechanics.element", "P2")])
+    assert build_flow_params(p1).stress_exchange == "cell_mean"
+    # P2 div u is linear in a cell: only the vertex form makes the split the monolithic P2-P1 system
+    assert build_flow_params(p2).stress_exchange == "vertices"
+    forced = load_scene(MANDEL, [("mechanics.element", "P2"), ("flow.stress_exchange", "cell_mean")])
+    assert build_flow_params(forced).stress_exchange == "cell_mean"
+
+
+def test_vertex_stress_exchange_with_p1_mechanics_is_refused_before_compute() -> None:
+    err = _error(MANDEL, [("flow.stress_exchange", "vertices")])
+    assert "flow.stress_exchange" in str(err)
+    assert "mechanics.element = 'P2'" in str(err)

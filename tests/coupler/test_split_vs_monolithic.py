@@ -116,3 +116,13 @@ def test_p2_split_with_cell_means_does_not(mandel_p2_monolithic):
 def test_vertex_stress_needs_a_mechanics_that_outputs_it():
     with pytest.raises(ValueError, match="mean_total_stress_vertices"):
         _mandel_p2(CouplingSettings(scheme="fixed_stress"), element="P1")
+
+
+def test_monolithic_block_does_not_depend_on_the_flow_exchange_form(mandel_p2_monolithic):
+    # the block couples ∫ q α div u exactly whatever σ̄ form the flow records, so a vertex-form
+    # flow must give the same monolithic solution (bound: rounding of one factorised solve
+    # per step over 10 steps, measured ≈ 1e-14; 1e-10 leaves room for pivot-order changes)
+    mono = _mandel_p2(CouplingSettings(scheme="monolithic"), stress_exchange="vertices")
+    mono.run(times=np.linspace(0, 500.0, 11)[1:])
+    for name in ("pressure", "displacement"):
+        assert _rel(mono.field(name), mandel_p2_monolithic.field(name)) < 1e-10, name
