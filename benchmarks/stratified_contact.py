@@ -4,15 +4,20 @@ Usage::
 
     python benchmarks/stratified_contact.py [--scenes stratified_case1 ...] [--after 0]
                                             [--docs docs] [--set key=value ...] [--tag T]
+                                            [--inclusion open|eq39] [--figure]
 
 Runs the runner's loop (``coupler.build.build_simulation``, ``topology.build_controller``,
 ``sim.step`` / ``controller.after_step``) on the scene's own step size until the first
 nucleation, plus ``--after`` steps, and merges into ``<docs>/stratified-contact.json`` per
 scene: the critical well pressure and time located inside the step, the same at step
-resolution, the paper's values, the events, the cells, and the wall and CPU time
-(``time.process_time``) per step. The scenes' 200 steps to 24 h are not run: after the first
-nucleation a step costs minutes (docs/paper-reproduction.md), and p_c and the start of
-propagation are decided before.
+resolution, the paper's values, the events, the cells, the well pressure at which the fault
+has opened (95 % of its cells) and the margin p_c − that pressure, and the wall and CPU time
+(``time.process_time``) per step. ``--inclusion`` chooses what D_T nucleates
+(``topology.contact.ContactRule.inclusion_sheds_insitu``): ``open`` (default) an open crack
+that sheds σ0 like the open cells, ``eq39`` the seed's inclusion that keeps σ0. ``--figure``
+draws the damage at the end to ``<docs>/figures/damage_<scene>[_<tag>].png``. The scenes' 200
+steps to 24 h are not run: after the first nucleation a step costs minutes
+(docs/paper-reproduction.md), and p_c and the start of propagation are decided before.
 
 Wall times are those of this machine (2 cores shared with other jobs); they are a report,
 not a test.
@@ -55,8 +60,17 @@ def fault_stats(ctl, sim) -> dict:
             "s_c_max_MPa": float(s_c.max()), "total_normal_median_MPa": float(np.median(total))}
 
 
-def run_scene(name: str, overrides: list[str], after: int) -> dict:
-    """Step ``name`` until the first nucleation and ``after`` more steps; return the record."""
+def opening_pressure(history: list[dict], fraction: float = 0.95) -> float | None:
+    """Well pressure [MPa] of the first step after which ``fraction`` of the fault is open."""
+    return next((h["p_bar_MPa"] for h in history
+                 if h.get("damaged_cells") and h["open_cells"] >= fraction * h["damaged_cells"]), None)
+
+
+def run_scene(name: str, overrides: list[str], after: int, inclusion: str = "open") -> tuple[dict, object, object]:
+    """Step ``name`` until the first nucleation and ``after`` more steps; return the record,
+    the simulation and the controller."""
+    from dataclasses import replace
+
     import topology
     from coupler.build import build_simulation
     from coupler.scene import load_scene
@@ -64,6 +78,8 @@ def run_scene(name: str, overrides: list[str], after: int) -> dict:
     scene = load_scene(ROOT / "scenes" / f"{name}.toml", overrides)
     sim = build_simulation(scene)
     ctl = topology.build_controller(scene, sim)
+    if ctl.contact is not None:
+        ctl.contact = replace(ctl.contact, inclusion_sheds_insitu=inclusion == "open")
     sim = ctl.simulation
     walls, cpus, history = [], [], []
     left = None
@@ -85,7 +101,11 @@ def run_scene(name: str, overrides: list[str], after: int) -> dict:
     first = ctl.events[0] if ctl.events else None
     summary = ctl.summary()
     summary.pop("mesh_history", None)
-    return {"scene": f"scenes/{name}.toml", "overrides": overrides, "paper": PAPER.get(name, {}),
+    p_open = opening_pressure(history[:-1] if first is not None else history)  # before the first event
+    record = {"scene": f"scenes/{name}.toml", "overrides": overrides, "paper": PAPER.get(name, {}),
+            "inclusion": inclusion, "fault_open_pressure_MPa": p_open,
+            "margin_above_opening_MPa": (None if p_open is None or ctl.critical_pressure is None
+                                         else ctl.critical_pressure / 1e6 - p_open),
             "steps_done": len(walls), "time_reached_s": float(sim.time),
             "critical_pressure_MPa": None if ctl.critical_pressure is None else ctl.critical_pressure / 1e6,
             "critical_pressure_step_MPa": (None if ctl.critical_pressure_step is None
@@ -94,6 +114,7 @@ def run_scene(name: str, overrides: list[str], after: int) -> dict:
             "step_wall_s_median": sorted(walls)[len(walls) // 2], "step_wall_s_max": max(walls),
             "wall_time_s": sum(walls), "cpu_time_s": sum(cpus), "history": history,
             "first_event": None if first is None else first.as_dict(), **summary}
+    return record, sim, ctl
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -103,10 +124,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--docs", type=Path, default=ROOT / "docs")
     ap.add_argument("--set", dest="overrides", action="append", default=[])
     ap.add_argument("--tag", default="", help="store the entries as '<scene>:<tag>' (variants)")
+    ap.add_argument("--inclusion", choices=("open", "eq39"), default="open",
+                    help="D_T of an open crack that sheds σ0 (default) or of seed eq. (39), which keeps it")
+    ap.add_argument("--figure", action="store_true", help="draw the damage at the end")
     args = ap.parse_args(argv)
     out = args.docs / "stratified-contact.json"
     for name in args.scenes:
-        entry = run_scene(name, args.overrides, args.after)
+        entry, sim, ctl = run_scene(name, args.overrides, args.after, args.inclusion)
+        if args.figure:
+            from paper_scenes import damage_figure
+
+            key = f"{name}_{args.tag}" if args.tag else name
+            note = f"{len(ctl.events)} events, {sim.time / 3600:.2f} h, p̄ = {sim.schedule(sim.time) / 1e6:.2f} MPa"
+            damage_figure(sim.domain, ctl.damage, name, args.docs / "figures" / f"damage_{key}.png", note)
         data = json.loads(out.read_text()) if out.exists() else {}
         data[f"{name}:{args.tag}" if args.tag else name] = entry
         tmp = out.with_suffix(".tmp")

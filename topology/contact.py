@@ -38,15 +38,23 @@ around it, the opening pressure is −σ_t,nn, not −σ0,nn: a confined pressur
 compressed than σ0, by up to α(1−2ν)/(1−ν)·p (oedometric). An open fault is loaded by the net
 pressure p + σ_t,nn, so LEFM gives p_c ≈ −σ_t,nn + p_c(σ0 = 0).
 
-What the topological derivative sees (seed eq. 39, physics.md §1.3/§1.3b): D_T is evaluated
-in intact cells only, for an inclusion that keeps the σ0 it carried (ζ = 1 in D_T, no σ0
-eigenstress jump). Its quadratic form does not know whether that inclusion could open, so a
-unilateral gate is applied: an inclusion whose crack would stay closed releases no energy and
-is excluded (D_T F = +∞). The crack that would form in an intact cell is normal to the
-largest principal effective stress, so it is closed where
-λ_max(Ce + σ0) + (1 − α_m)p < 0 (the same s_c with the cell's own α_m and pressure). Damaged
-cells, closed or open, act on D_T only through the strain they leave in the rock: none beyond
-the poroelastic field for a closed fault, the net-pressure tip field for an open one.
+What the topological derivative sees (physics.md §1.3/§1.3b): D_T is evaluated in intact
+cells only. Its quadratic form does not know whether the inclusion could open, so a unilateral
+gate is applied: an inclusion whose crack would stay closed releases no energy and is excluded
+(D_T F = +∞). The crack that would form in an intact cell is normal to the largest principal
+effective stress, so it is closed where λ_max(Ce + σ0) + (1 − α_m)p < 0 (the same s_c with the
+cell's own α_m and pressure). Every inclusion the gate admits is therefore an *open* crack, and
+an open damaged cell is, in the mechanics, ρ0 with ζ = ρ0 and α^f: it sheds σ0. D_T is taken
+for that inclusion (``inclusion_sheds_insitu``, default True: ζ = ρ0 in D_T, eigenstress jump
+ΔS = (ρ0 − 1)σ0 + (α_m − α^f)p I). Seed eq. (39) keeps σ0 in the inclusion (ζ = 1, ΔS =
+(α_m − α^f)p I): under the gate that is the energy of a *closed* crack admitted as an open one;
+it sees the poroelastically expanded matrix (Ce ≈ α_m p in the fault-normal direction) as
+stored energy that σ0 in fact holds shut, and nucleates as soon as the fault opens, at zero net
+pressure. With ζ = ρ0 the σ0 that the new crack sheds enters ΔS and offsets that expansion:
+the uniform part −ΔS_m²/(2μ(1+aγ)) that would damage a block under |σ0| ≳ √(2μκ_δ) everywhere
+is excluded by the gate, where σ0 dominates the new crack is closed. Damaged cells, closed or
+open, act on D_T only through the strain they leave in the rock: none beyond the poroelastic
+field for a closed fault, the net-pressure tip field for an open one.
 
 The band normal is the eigenvector of the smallest eigenvalue of the area-weighted covariance
 of the damaged centroids within ``radius`` of the cell (default 1.5 δ).
@@ -157,6 +165,9 @@ class ContactRule:
     radius: float | None = None
     #: bound on the frozen-pressure re-solves per update [-]
     max_iterations: int = 30
+    #: D_T for an inclusion that sheds σ0 (ζ = ρ0), as the open cells it would become; False:
+    #: seed eq. (39), the inclusion keeps σ0 (ζ = 1)
+    inclusion_sheds_insitu: bool = True
 
     def __post_init__(self) -> None:
         if self.radius is not None and not (np.isfinite(self.radius) and self.radius > 0):

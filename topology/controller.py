@@ -399,7 +399,7 @@ def select_beta(td: Array, areas: Array, target: float, *, tol: float = 1e-12,
 
 def critical_load_factor(coefficients: tuple[Array, Array, Array], kappa: float | Array, areas: Array,
                          target: float, *, exclude: NDArray[np.bool_] | None = None,
-                         gate: tuple[Array, Array] | None = None,
+                         gate: tuple[Array, Array] | Callable[[float], NDArray[np.bool_]] | None = None,
                          grid: int = 64, tol: float = 1e-12) -> float | None:
     """Smallest s in [0, 1] after which |{D_T J(s) + κ < 0}| ≥ ``target`` holds up to s = 1.
 
@@ -408,7 +408,8 @@ def critical_load_factor(coefficients: tuple[Array, Array, Array], kappa: float 
     |ω*| ≥ target before s = 1 is refined by bisection, so per-cell non-monotone behaviour
     (a set that is critical at s = 0, stops being so and becomes critical again) is
     handled. Returns None if |ω*(1)| < target. ``gate = (g0, g1)`` admits a cell only where
-    g0 + s·g1 > 0 (the unilateral condition tr e(s) > 0).
+    g0 + s·g1 > 0 (the unilateral condition tr e(s) > 0); a callable ``gate(s)`` returns the
+    admitted cells (all cells) at s, for gates that are not affine in s (the contact gate).
 
     Examples
     --------
@@ -426,10 +427,17 @@ def critical_load_factor(coefficients: tuple[Array, Array, Array], kappa: float 
     ok = np.ones(a.shape, dtype=bool) if exclude is None else ~np.asarray(exclude, dtype=bool)
     k = np.broadcast_to(np.asarray(kappa, dtype=float), ok.shape)
     a, b, c, w = a[ok] + k[ok], b[ok], c[ok], np.asarray(areas)[ok]
-    g0, g1 = (np.zeros_like(a) + 1.0, np.zeros_like(a)) if gate is None else (gate[0][ok], gate[1][ok])
+    if callable(gate):
+        def admitted(s: float) -> NDArray[np.bool_]:
+            return np.asarray(gate(s), dtype=bool)[ok]
+    else:
+        g0, g1 = (np.zeros_like(a) + 1.0, np.zeros_like(a)) if gate is None else (gate[0][ok], gate[1][ok])
+
+        def admitted(s: float) -> NDArray[np.bool_]:
+            return g0 + s * g1 > 0
 
     def area(s: float) -> float:
-        return float(w[((a + s * (b + s * c)) < 0) & (g0 + s * g1 > 0)].sum())
+        return float(w[((a + s * (b + s * c)) < 0) & admitted(s)].sum())
 
     if area(1.0) < target:
         return None
@@ -632,8 +640,14 @@ class TopologyController:
         s, mat = self.settings, self.simulation.material
         return topological_derivative_cells(
             strain, p_cell, lam=mat.lam, mu=mat.mu, alpha=mat.alpha, alpha_f=s.alpha_f, rho0=s.rho0,
-            insitu_stress=self._insitu,
-            prestress_follows_damage=s.prestress_follows_damage and s.insitu_in_derivative)
+            insitu_stress=self._insitu, prestress_follows_damage=self._inclusion_sheds_insitu())
+
+    def _inclusion_sheds_insitu(self) -> bool:
+        """ζ = ρ0 in D_T: the settings' choice, or the contact rule's (its inclusions are open cracks)."""
+        s = self.settings
+        if self.contact is not None:
+            return bool(self.contact.inclusion_sheds_insitu)
+        return s.prestress_follows_damage and s.insitu_in_derivative
 
     def topological_derivative(self) -> Array:
         """D_T F = D_T J + κ_δ per cell at the current state; +inf inside ω."""
@@ -760,6 +774,8 @@ class TopologyController:
         if self.settings.unilateral:
             tr0, tr1 = e0[:, 0] + e0[:, 1], e1[:, 0] + e1[:, 1]
             gate = (tr0, tr1 - tr0)
+        if self.contact is not None:  # the same gates as topological_derivative(), at e(s), p(s)
+            gate = self._contact_gate(e0, e1, p0, p1, unilateral=self.settings.unilateral)
         s_star = critical_load_factor(fit_quadratic([0.0, 1.0, 2.0], vals), self.kappa,
                                       self.simulation.domain.areas, self.settings.nucleation_area,
                                       exclude=self._damage, gate=gate)
@@ -772,6 +788,15 @@ class TopologyController:
         self.critical_pressure_step = w1
         self._log(f"topology: first nucleation at s = {s_star:.4f} of the step: p_c = "
                   f"{self.critical_pressure:.6g} Pa, t = {self.nucleation_time:.6g} s")
+
+    def _contact_gate(self, e0: Array, e1: Array, p0: Array, p1: Array, *,
+                      unilateral: bool) -> Callable[[float], NDArray[np.bool_]]:
+        """Cells admitted at load factor s: a new crack there would be open (and tr e > 0)."""
+        def gate(s: float) -> NDArray[np.bool_]:
+            e = e0 + s * (e1 - e0)
+            ok = ~self.contact.stays_closed(self, e, p0 + s * (p1 - p0))
+            return ok & (e[:, 0] + e[:, 1] > 0.0) if unilateral else ok
+        return gate
 
     def _prev_on_current_mesh(self) -> None:
         """Start-of-step strain on a refined mesh: re-solve at the start-of-step pressure."""

@@ -8,6 +8,12 @@ cells hold p̄, the matrix none) under an isotropic in-situ compression σ0:
 * once p̄ > |σ0| it opens, and p_c − |σ0| equals the unstressed p_c of the same mesh;
 * the same fault that keeps σ0 without the contact rule (ζ = 1, soft band) opens at the
   unstressed p_c < |σ0|, which is what the rule corrects (seed §6.2).
+
+And in a saturated matrix (uniform pore pressure p, α_m = 0.75, the §6.2 setting where the fluid
+has diffused around the fault): Terzaghi/LEFM superposition says σ0 acts only through the net
+pressure (1 − α_m)p − |σ0| on the fault, so the fault opens at |σ0|/(1 − α_m) and
+p_c(σ0) − |σ0|/(1 − α_m) = p_c(σ0 = 0). D_T for an inclusion that sheds σ0 like the open cells
+(the rule's default) obeys it; seed eq. (39), whose inclusion keeps σ0, nucleates early.
 """
 
 from __future__ import annotations
@@ -53,14 +59,14 @@ def domain():
     return crack_domain(A, DELTA, h_tip=DELTA / 4, domain_factor=20.0)
 
 
-def _controller(domain, sigma0: float, mode: bool | str) -> TopologyController:
+def _controller(domain, sigma0: float, mode: bool | str, *, sheds: bool = True) -> TopologyController:
     mat = PoroMaterial.uniform(domain.n_cells, E=E, nu=NU, alpha=ALPHA_M, biot_modulus=math.inf,
                                permeability=1e-18, viscosity=1e-3)
     s0 = (-sigma0, -sigma0, 0.0, -sigma0)
     mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")),
                            insitu_stress=s0, prestress_follows_damage=mode)
     fault = fault_mask(domain.centroids, center=(0.0, 0.0), length=2 * A, width=DELTA)
-    contact = ContactRule() if mode == "open" else None
+    contact = ContactRule(inclusion_sheds_insitu=sheds) if mode == "open" else None
     # the fault's inputs before the start (closed with the rule: the rock's own), so that the
     # controller need not rebuild the driver
     inputs = ({} if contact else {"stiffness_factor": np.where(fault, 1e-5, 1.0),
@@ -98,13 +104,15 @@ def unstressed(domain):
     return ctl.critical_pressure
 
 
+# one step boundary at p̄ = |σ0|: below it the state is closed, above it affine in p̄, so the
+# critical pressure located inside a step is exact
+DRY_GRID = np.concatenate([np.arange(1, 5) * 0.5e6, SIGMA0 + np.arange(1, 9) * 0.25e6])
+
+
 @pytest.fixture(scope="module")
 def contact_run(domain):
-    ctl = _controller(domain, SIGMA0, "open")
-    # one step boundary at p̄ = |σ0|: below it the state is closed, above it affine in p̄,
-    # so the critical pressure located inside a step is exact
-    grid = np.concatenate([np.arange(1, 5) * 0.5e6, SIGMA0 + np.arange(1, 9) * 0.25e6])
-    return ctl, _ramp(ctl, grid)
+    ctl = _controller(domain, SIGMA0, "open", sheds=False)  # seed eq. (39) in D_T: ζ = 1
+    return ctl, _ramp(ctl, DRY_GRID)
 
 
 def test_closed_fault_neither_opens_nor_nucleates_below_the_compression(contact_run, domain):
@@ -128,6 +136,75 @@ def test_open_fault_critical_pressure_is_shifted_by_the_compression(contact_run,
     # into the adjacent intact cells; those push with α_m·p, not α_m·(p − |σ0|), so the shift
     # grows with |σ0|/p_c. 6 % is twice the measured value.
     assert (ctl.critical_pressure - SIGMA0) / unstressed == pytest.approx(1.0, abs=0.06)
+
+
+def test_dry_inclusion_that_sheds_the_compression_nucleates_later(domain, unstressed):
+    # the rule's default D_T (ζ = ρ0: the new crack sheds σ0 like an open cell) in the dry matrix:
+    # under frozen pressure the new inclusion ahead of the tip holds no fluid, so shedding the
+    # compression it carried is a stabilising jump ΔS = −σ0 (its linear term (1+a)ΔS_m tr e > 0
+    # where the tip stretches the rock): p_c − |σ0| lies above the LEFM value (measured 1.32×).
+    # Bounds: > 1.05, clearly above LEFM (the ζ = 1 value is 0.97); < 1.6, so a change that
+    # doubles the shift fails. The §6.2 scenes have a saturated matrix: next test.
+    ctl = _controller(domain, SIGMA0, "open")
+    _ramp(ctl, DRY_GRID)
+    assert ctl.critical_pressure is not None
+    assert 1.05 < (ctl.critical_pressure - SIGMA0) / unstressed < 1.6
+
+
+ALPHA_WET = 0.75  # α_m of §6.2 (Table 2)
+SIGMA_WET = 1e6   # |σ0| [Pa]: opening at |σ0|/(1 − α_m) = 4 MPa
+
+
+def _wet_ramp(domain, sigma0: float, sheds: bool) -> tuple[float | None, list[tuple[float, int, int]]]:
+    """Uniform pore pressure p̄ in matrix and fault (drained, clamped block) under isotropic σ0;
+    steps of 0.25 MPa net pressure from the opening pressure |σ0|/(1 − α_m) on, one step just
+    below it (the fault still closed)."""
+    mat = PoroMaterial.uniform(domain.n_cells, E=E, nu=NU, alpha=ALPHA_WET, biot_modulus=math.inf,
+                               permeability=1e-18, viscosity=1e-3)
+    s0 = (-sigma0, -sigma0, 0.0, -sigma0)
+    mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")),
+                           insitu_stress=s0, prestress_follows_damage="open")
+    fault = fault_mask(domain.centroids, center=(0.0, 0.0), length=2 * A, width=DELTA)
+    sim = QuasiStaticSimulation.build(domain, mat, mech, WellSchedule(rate=1.0), pressure_mode="uniform")
+    settings = TopologySettings(fracture_energy=GC, delta=DELTA, rho0=1e-5, alpha_f=ALPHA_F, max_inner_iterations=1)
+    ctl = TopologyController(sim, settings, initial_damage=fault, insitu_stress=s0 if sigma0 else None,
+                             contact=ContactRule(inclusion_sheds_insitu=sheds))
+    p_open = sigma0 / (1.0 - ALPHA_WET)
+    grid = ([0.99 * p_open] if sigma0 else []) + list(p_open + np.arange(1, 13) * 0.25e6 / (1.0 - ALPHA_WET))
+    history = _ramp(ctl, grid)
+    return ctl.critical_pressure, history
+
+
+@pytest.fixture(scope="module")
+def wet_unstressed(domain):
+    pc, _ = _wet_ramp(domain, 0.0, True)  # σ0 = 0: both forms of D_T coincide
+    return pc
+
+
+def test_saturated_matrix_open_crack_inclusion_follows_the_net_pressure(domain, wet_unstressed):
+    pc, history = _wet_ramp(domain, SIGMA_WET, True)
+    p_open = SIGMA_WET / (1.0 - ALPHA_WET)
+    n_fault = int(fault_mask(domain.centroids, center=(0.0, 0.0), length=2 * A, width=DELTA).sum())
+    # closed and quiet just below |σ0|/(1 − α_m), all open one step above it
+    assert history[0][1:] == (0, 0)
+    assert history[1][1] == n_fault
+    assert wet_unstressed is not None
+    assert pc is not None
+    # the same sequence of net pressures in both runs, so superposition holds to the ρ0 = 1e-5
+    # terms the open cells keep (ρ0σ0) and the bisection of the located p_c: 1e-3 is 100× both
+    assert (pc - p_open) / wet_unstressed == pytest.approx(1.0, abs=1e-3)
+
+
+def test_saturated_matrix_seed_inclusion_nucleates_before_the_net_pressure_is_reached(domain, wet_unstressed):
+    pc, _ = _wet_ramp(domain, SIGMA_WET, False)
+    p_open = SIGMA_WET / (1.0 - ALPHA_WET)
+    assert wet_unstressed is not None
+    assert pc is not None
+    # eq. (39) keeps σ0 in the inclusion: its jump −(1 − α_m)p I sees the fluid but not the
+    # compression that holds the matrix shut, so it nucleates at 0.70 of the net pressure needed
+    # (measured); 0.85 lies halfway between that and the superposition value 1
+    assert p_open < pc
+    assert (pc - p_open) / wet_unstressed < 0.85
 
 
 def test_without_the_rule_the_fault_opens_at_the_unstressed_pressure(domain, unstressed):
@@ -192,3 +269,15 @@ def test_scene_key_open_builds_a_controller_with_the_rule():
     assert np.all(flow.get("permeability")[fault] > flow.get("permeability")[~fault].max())
     with pytest.raises(SceneError, match=r"insitu_stress.follows_damage: allowed: true, false, 'open'"):
         load_scene(path, ["insitu_stress.follows_damage='opne'"])
+
+
+def test_located_critical_load_factor_applies_a_callable_gate():
+    from topology.controller import critical_load_factor
+
+    # two unit cells with D_T J(s) = −4s², κ = 1: both negative for s > 1/2; a gate that admits
+    # the first cell only for s > 3/4 (a contact gate opening inside the step) moves the entry
+    # into |ω*| ≥ 2 to s = 3/4 (exact to the bisection tolerance)
+    coeffs = (np.zeros(2), np.zeros(2), np.array([-4.0, -4.0]))
+    assert critical_load_factor(coeffs, 1.0, np.ones(2), 2.0) == pytest.approx(0.5, abs=1e-9)
+    gated = critical_load_factor(coeffs, 1.0, np.ones(2), 2.0, gate=lambda s: np.array([s > 0.75, True]))
+    assert gated == pytest.approx(0.75, abs=1e-9)
