@@ -4,14 +4,16 @@ Usage::
 
     python benchmarks/stratified_contact.py [--scenes stratified_case1 ...] [--after 0]
                                             [--docs docs] [--set key=value ...] [--tag T]
-                                            [--inclusion open|eq39] [--figure]
+                                            [--inclusion open|eq39] [--figure] [--budget S]
+    python benchmarks/stratified_contact.py --annotate     # derived fields of the stored entries
 
 Runs the runner's loop (``coupler.build.build_simulation``, ``topology.build_controller``,
 ``sim.step`` / ``controller.after_step``) on the scene's own step size until the first
 nucleation, plus ``--after`` steps, and merges into ``<docs>/stratified-contact.json`` per
 scene: the critical well pressure and time located inside the step, the same at step
 resolution, the paper's values, the events, the cells, the well pressure at which the fault
-has opened (95 % of its cells) and the margin p_c − that pressure, and the wall and CPU time
+has opened (95 % of its cells before the first nucleation), the margin p_c − that pressure and
+the LEFM estimate of that margin, and the wall and CPU time
 (``time.process_time``) per step. ``--inclusion`` chooses what D_T nucleates
 (``topology.contact.ContactRule.inclusion_sheds_insitu``): ``open`` (default) an open crack
 that sheds σ0 like the open cells, ``eq39`` the seed's inclusion that keeps σ0. ``--figure``
@@ -66,9 +68,36 @@ def opening_pressure(history: list[dict], fraction: float = 0.95) -> float | Non
                  if h.get("damaged_cells") and h["open_cells"] >= fraction * h["damaged_cells"]), None)
 
 
-def run_scene(name: str, overrides: list[str], after: int, inclusion: str = "open") -> tuple[dict, object, object]:
-    """Step ``name`` until the first nucleation and ``after`` more steps; return the record,
-    the simulation and the controller."""
+def lefm_margin(scene) -> float:
+    """Net pressure [MPa] at which LEFM grows the fault: the bottom roller is a symmetry plane,
+    so a fault of length h from it is a crack of length 2h, p_net = √(E′G_c/(πh)), E′ = E/(1 − ν²)
+    of the fault's layer (the scene's background material); the other layer is not included."""
+    mat, fault, topo = scene.material, scene.fault, scene.topology
+    e_prime = mat.E / (1.0 - mat.nu**2)
+    return float(np.sqrt(e_prime * topo.fracture_energy / (np.pi * fault.length)) / 1e6)
+
+
+def annotate(entry: dict) -> dict:
+    """Derived fields from a stored record: opening pressure, margin, the LEFM margin estimate."""
+    from coupler.scene import load_scene
+
+    scene = load_scene(ROOT / entry["scene"], entry.get("overrides", []))
+    first = entry.get("first_event")
+    history = entry["history"]
+    if first is not None:
+        history = [h for h in history if h["t_h"] * 3600 < first["time_s"] - 1e-6]
+    p_open = opening_pressure(history)
+    pc = entry.get("critical_pressure_MPa")
+    return {**entry, "fault_open_pressure_MPa": p_open,
+            "margin_above_opening_MPa": None if p_open is None or pc is None else pc - p_open,
+            "lefm_margin_estimate_MPa": lefm_margin(scene)}
+
+
+def run_scene(name: str, overrides: list[str], after: int, inclusion: str = "open",
+              budget: float | None = None) -> tuple[dict, object, object]:
+    """Step ``name`` until the first nucleation and ``after`` more steps (or until ``budget``
+    seconds of wall time are spent, checked between steps); return the record, the simulation
+    and the controller."""
     from dataclasses import replace
 
     import topology
@@ -98,15 +127,13 @@ def run_scene(name: str, overrides: list[str], after: int, inclusion: str = "ope
             if left == 0:
                 break
             left -= 1
+        if budget is not None and sum(walls) > budget:
+            break
     first = ctl.events[0] if ctl.events else None
     summary = ctl.summary()
     summary.pop("mesh_history", None)
-    p_open = opening_pressure(history[:-1] if first is not None else history)  # before the first event
     record = {"scene": f"scenes/{name}.toml", "overrides": overrides, "paper": PAPER.get(name, {}),
-            "inclusion": inclusion, "fault_open_pressure_MPa": p_open,
-            "margin_above_opening_MPa": (None if p_open is None or ctl.critical_pressure is None
-                                         else ctl.critical_pressure / 1e6 - p_open),
-            "steps_done": len(walls), "time_reached_s": float(sim.time),
+            "inclusion": inclusion, "steps_done": len(walls), "time_reached_s": float(sim.time),
             "critical_pressure_MPa": None if ctl.critical_pressure is None else ctl.critical_pressure / 1e6,
             "critical_pressure_step_MPa": (None if ctl.critical_pressure_step is None
                                            else ctl.critical_pressure_step / 1e6),
@@ -114,7 +141,7 @@ def run_scene(name: str, overrides: list[str], after: int, inclusion: str = "ope
             "step_wall_s_median": sorted(walls)[len(walls) // 2], "step_wall_s_max": max(walls),
             "wall_time_s": sum(walls), "cpu_time_s": sum(cpus), "history": history,
             "first_event": None if first is None else first.as_dict(), **summary}
-    return record, sim, ctl
+    return annotate(record), sim, ctl
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -127,10 +154,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--inclusion", choices=("open", "eq39"), default="open",
                     help="D_T of an open crack that sheds σ0 (default) or of seed eq. (39), which keeps it")
     ap.add_argument("--figure", action="store_true", help="draw the damage at the end")
+    ap.add_argument("--budget", type=float, default=None, help="stop after this many seconds of wall time")
+    ap.add_argument("--annotate", action="store_true",
+                    help="recompute the derived fields of the stored entries (no runs) and exit")
     args = ap.parse_args(argv)
     out = args.docs / "stratified-contact.json"
+    if args.annotate:
+        data = {k: annotate(v) for k, v in json.loads(out.read_text()).items()}
+        out.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+        return 0
     for name in args.scenes:
-        entry, sim, ctl = run_scene(name, args.overrides, args.after, args.inclusion)
+        entry, sim, ctl = run_scene(name, args.overrides, args.after, args.inclusion, args.budget)
         if args.figure:
             from paper_scenes import damage_figure
 

@@ -48,9 +48,9 @@ an open damaged cell is, in the mechanics, ρ0 with ζ = ρ0 and α^f: it sheds 
 for that inclusion (``inclusion_sheds_insitu``, default True: ζ = ρ0 in D_T, eigenstress jump
 ΔS = (ρ0 − 1)σ0 + (α_m − α^f)p I). Seed eq. (39) keeps σ0 in the inclusion (ζ = 1, ΔS =
 (α_m − α^f)p I): under the gate that is the energy of a *closed* crack admitted as an open one;
-it sees the poroelastically expanded matrix (Ce ≈ α_m p in the fault-normal direction) as
-stored energy that σ0 in fact holds shut, and nucleates as soon as the fault opens, at zero net
-pressure. With ζ = ρ0 the σ0 that the new crack sheds enters ΔS and offsets that expansion:
+it sees the poroelastic expansion of the pressurised matrix (its tensile Ce) as stored energy
+that σ0 in fact holds shut, and in the §6.2 scenes nucleates in the step in which the fault
+opens, at about zero net pressure (docs/paper-reproduction.md). With ζ = ρ0 the σ0 that the new crack sheds enters ΔS and offsets that expansion:
 the uniform part −ΔS_m²/(2μ(1+aγ)) that would damage a block under |σ0| ≳ √(2μκ_δ) everywhere
 is excluded by the gate, where σ0 dominates the new crack is closed. Damaged cells, closed or
 open, act on D_T only through the strain they leave in the rock: none beyond the poroelastic
