@@ -50,11 +50,12 @@ for that inclusion (``inclusion_sheds_insitu``, default True: ζ = ρ0 in D_T, e
 (α_m − α^f)p I): under the gate that is the energy of a *closed* crack admitted as an open one;
 it sees the poroelastic expansion of the pressurised matrix (its tensile Ce) as stored energy
 that σ0 in fact holds shut, and in the §6.2 scenes nucleates in the step in which the fault
-opens, at about zero net pressure (docs/paper-reproduction.md). With ζ = ρ0 the σ0 that the new crack sheds enters ΔS and offsets that expansion:
-the uniform part −ΔS_m²/(2μ(1+aγ)) that would damage a block under |σ0| ≳ √(2μκ_δ) everywhere
-is excluded by the gate, where σ0 dominates the new crack is closed. Damaged cells, closed or
-open, act on D_T only through the strain they leave in the rock: none beyond the poroelastic
-field for a closed fault, the net-pressure tip field for an open one.
+opens, at about zero net pressure (docs/paper-reproduction.md). With ζ = ρ0 the σ0 that the
+new crack sheds enters ΔS and offsets that expansion; the uniform part −ΔS_m²/(2μ(1+aγ)) that
+would damage a block under |σ0| ≳ √(2μκ_δ) everywhere is excluded by the gate, where σ0
+dominates the new crack is closed. Damaged cells, closed or open, act on D_T only through the
+strain they leave in the rock: none beyond the poroelastic field for a closed fault, the
+net-pressure tip field for an open one.
 
 The band normal is the eigenvector of the smallest eigenvalue of the area-weighted covariance
 of the damaged centroids within ``radius`` of the cell (default 1.5 δ).
@@ -163,8 +164,10 @@ class ContactRule:
     #: neighbourhood of the band normal [m]; None: 1.5 δ (a few cells across the band at the
     #: calibration's δ/4 resolution, less than a fault length)
     radius: float | None = None
-    #: bound on the frozen-pressure re-solves per update [-]
-    max_iterations: int = 30
+    #: bound on the frozen-pressure re-solves per update [-]; an opening (or closing) front runs
+    #: along the band by about one cell layer per re-solve, and a 1 m fault at δ/4 = 1.6 cm has
+    #: 64 layers, so the bound is a few times that (each cell switches at most three times)
+    max_iterations: int = 200
     #: D_T for an inclusion that sheds σ0 (ζ = ρ0), as the open cells it would become; False:
     #: seed eq. (39), the inclusion keeps σ0 (ζ = 1)
     inclusion_sheds_insitu: bool = True
@@ -229,11 +232,13 @@ class ContactRule:
         """
         rho0 = controller.settings.rho0
         switches = np.zeros(controller.simulation.domain.n_cells, dtype=np.int64)
+        counts: list[int] = []
         for it in range(self.max_iterations + 1):
             sim = controller.simulation
             now = self.open_set(controller._damage, sim)
             want = self.wanted_open(controller) & (switches < 2)
             switches += want != now
+            counts.append(int(np.count_nonzero(want != now)))
             if np.array_equal(want, now):
                 if it:
                     controller._update_flow_reference()
@@ -246,4 +251,5 @@ class ContactRule:
         n_switch = int(np.count_nonzero(want != now))
         raise ContactDidNotSettle(f"topology.contact: {n_switch} damaged cells still switch between open "
                                   f"and closed after {self.max_iterations} frozen-pressure re-solves "
-                                  f"(t = {controller.simulation.time!r} s)")
+                                  f"(t = {controller.simulation.time!r} s; cells switched per re-solve: "
+                                  f"{counts})")
