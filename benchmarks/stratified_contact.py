@@ -17,7 +17,7 @@ the LEFM estimate of that margin, and the wall and CPU time
 (``time.process_time``) per step. ``--inclusion`` chooses what D_T nucleates
 (``topology.contact.ContactRule.inclusion_sheds_insitu``): ``open`` (default) an open crack
 that sheds σ0 like the open cells, ``eq39`` the seed's inclusion that keeps σ0. ``--figure``
-draws the damage at the end to ``<docs>/figures/damage_<scene>[_<tag>].png``. The scenes' 200
+draws the damage at the end to ``<docs>/figures/damage_<scene>_<tag or inclusion>.png``. The scenes' 200
 steps to 24 h are not run: after the first nucleation a step costs minutes
 (docs/paper-reproduction.md), and p_c and the start of propagation are decided before.
 
@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.figure:
             from paper_scenes import damage_figure
 
-            key = f"{name}_{args.tag}" if args.tag else name
+            key = f"{name}_{args.tag or args.inclusion}"  # not paper_scenes.py's damage_<scene>.png
             note = f"{len(ctl.events)} events, {sim.time / 3600:.2f} h, p̄ = {sim.schedule(sim.time) / 1e6:.2f} MPa"
             damage_figure(sim.domain, ctl.damage, name, args.docs / "figures" / f"damage_{key}.png", note)
         data = json.loads(out.read_text()) if out.exists() else {}
