@@ -38,15 +38,24 @@ around it, the opening pressure is −σ_t,nn, not −σ0,nn: a confined pressur
 compressed than σ0, by up to α(1−2ν)/(1−ν)·p (oedometric). An open fault is loaded by the net
 pressure p + σ_t,nn, so LEFM gives p_c ≈ −σ_t,nn + p_c(σ0 = 0).
 
-What the topological derivative sees (seed eq. 39, physics.md §1.3/§1.3b): D_T is evaluated
-in intact cells only, for an inclusion that keeps the σ0 it carried (ζ = 1 in D_T, no σ0
-eigenstress jump). Its quadratic form does not know whether that inclusion could open, so a
-unilateral gate is applied: an inclusion whose crack would stay closed releases no energy and
-is excluded (D_T F = +∞). The crack that would form in an intact cell is normal to the
-largest principal effective stress, so it is closed where
-λ_max(Ce + σ0) + (1 − α_m)p < 0 (the same s_c with the cell's own α_m and pressure). Damaged
-cells, closed or open, act on D_T only through the strain they leave in the rock: none beyond
-the poroelastic field for a closed fault, the net-pressure tip field for an open one.
+What the topological derivative sees (physics.md §1.3/§1.3b): D_T is evaluated in intact
+cells only. Its quadratic form does not know whether the inclusion could open, so a unilateral
+gate is applied: an inclusion whose crack would stay closed releases no energy and is excluded
+(D_T F = +∞). The crack that would form in an intact cell is normal to the largest principal
+effective stress, so it is closed where λ_max(Ce + σ0) + (1 − α_m)p < 0 (the same s_c with the
+cell's own α_m and pressure). Every inclusion the gate admits is therefore an *open* crack, and
+an open damaged cell is, in the mechanics, ρ0 with ζ = ρ0 and α^f: it sheds σ0. D_T is taken
+for that inclusion (``inclusion_sheds_insitu``, default True: ζ = ρ0 in D_T, eigenstress jump
+ΔS = (ρ0 − 1)σ0 + (α_m − α^f)p I). Seed eq. (39) keeps σ0 in the inclusion (ζ = 1, ΔS =
+(α_m − α^f)p I): under the gate that is the energy of a *closed* crack admitted as an open one;
+it sees the poroelastic expansion of the pressurised matrix (its tensile Ce) as stored energy
+that σ0 in fact holds shut, and in the §6.2 scenes nucleates in the step in which the fault
+opens, at about zero net pressure (docs/paper-reproduction.md). With ζ = ρ0 the σ0 that the
+new crack sheds enters ΔS and offsets that expansion; the uniform part −ΔS_m²/(2μ(1+aγ)) that
+would damage a block under |σ0| ≳ √(2μκ_δ) everywhere is excluded by the gate, where σ0
+dominates the new crack is closed. Damaged cells, closed or open, act on D_T only through the
+strain they leave in the rock: none beyond the poroelastic field for a closed fault, the
+net-pressure tip field for an open one.
 
 The band normal is the eigenvector of the smallest eigenvalue of the area-weighted covariance
 of the damaged centroids within ``radius`` of the cell (default 1.5 δ).
@@ -155,8 +164,13 @@ class ContactRule:
     #: neighbourhood of the band normal [m]; None: 1.5 δ (a few cells across the band at the
     #: calibration's δ/4 resolution, less than a fault length)
     radius: float | None = None
-    #: bound on the frozen-pressure re-solves per update [-]
-    max_iterations: int = 30
+    #: bound on the frozen-pressure re-solves per update [-]; an opening (or closing) front runs
+    #: along the band by about one cell layer per re-solve, and a 1 m fault at δ/4 = 1.6 cm has
+    #: 64 layers, so the bound is a few times that (each cell switches at most three times)
+    max_iterations: int = 200
+    #: D_T for an inclusion that sheds σ0 (ζ = ρ0), as the open cells it would become; False:
+    #: seed eq. (39), the inclusion keeps σ0 (ζ = 1)
+    inclusion_sheds_insitu: bool = True
 
     def __post_init__(self) -> None:
         if self.radius is not None and not (np.isfinite(self.radius) and self.radius > 0):
@@ -218,11 +232,13 @@ class ContactRule:
         """
         rho0 = controller.settings.rho0
         switches = np.zeros(controller.simulation.domain.n_cells, dtype=np.int64)
+        counts: list[int] = []
         for it in range(self.max_iterations + 1):
             sim = controller.simulation
             now = self.open_set(controller._damage, sim)
             want = self.wanted_open(controller) & (switches < 2)
             switches += want != now
+            counts.append(int(np.count_nonzero(want != now)))
             if np.array_equal(want, now):
                 if it:
                     controller._update_flow_reference()
@@ -235,4 +251,5 @@ class ContactRule:
         n_switch = int(np.count_nonzero(want != now))
         raise ContactDidNotSettle(f"topology.contact: {n_switch} damaged cells still switch between open "
                                   f"and closed after {self.max_iterations} frozen-pressure re-solves "
-                                  f"(t = {controller.simulation.time!r} s)")
+                                  f"(t = {controller.simulation.time!r} s; cells switched per re-solve: "
+                                  f"{counts})")
