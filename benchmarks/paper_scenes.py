@@ -135,6 +135,9 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
             sim = ctl.simulation
             step_walls.append(time.perf_counter() - t1)
             k += 1
+            print(f"  {name} step {k}: events {len(ctl.events)}, refinements {ctl.refinements}, "
+                  f"cells {sim.domain.n_cells}, wall {time.perf_counter() - t0:.0f} s, "
+                  f"CPU {time.process_time() - c0:.0f} s", file=sys.stderr, flush=True)
         entry.update(status="completed" if k == n else "budget", steps=k, steps_planned=n,
                      time_reached_s=float(sim.time), **ctl.summary())
         entry.pop("mesh_history", None)

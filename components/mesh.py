@@ -49,14 +49,26 @@ class Domain:
     def n_cells(self) -> int:
         return int(self.mesh.t.shape[1])
 
+    def _cached(self, key: str, compute: Callable[[], NDArray[np.float64]]) -> NDArray[np.float64]:
+        """``compute()`` once per mesh object (read many times per nucleation); read-only."""
+        cache = self.__dict__.setdefault("_geometry", {})
+        hit = cache.get(key)
+        if hit is None or hit[0] is not self.mesh:
+            value = compute()
+            value.setflags(write=False)
+            hit = (self.mesh, value)
+            cache[key] = hit
+        return hit[1]
+
     @property
     def areas(self) -> NDArray[np.float64]:
-        return cell_areas(self.mesh)
+        """Cell areas [m^2] (read-only; copy before modifying)."""
+        return self._cached("areas", lambda: cell_areas(self.mesh))
 
     @property
     def centroids(self) -> NDArray[np.float64]:
-        """(n_cells, 2) cell centroids [m]."""
-        return self.mesh.p[:, self.mesh.t].mean(axis=1).T
+        """(n_cells, 2) cell centroids [m] (read-only; copy before modifying)."""
+        return self._cached("centroids", lambda: np.ascontiguousarray(self.mesh.p[:, self.mesh.t].mean(axis=1).T))
 
     def boundary_nodes(self, name: str) -> NDArray[np.int64]:
         """Vertices on the named boundary."""
@@ -86,7 +98,10 @@ class Domain:
         return self.regions[name]
 
     def h_cells(self) -> NDArray[np.float64]:
-        """Longest edge of every cell [m]."""
+        """Longest edge of every cell [m] (read-only; copy before modifying)."""
+        return self._cached("h", self._longest_edges)
+
+    def _longest_edges(self) -> NDArray[np.float64]:
         p, t = self.mesh.p, self.mesh.t
         e = [np.linalg.norm(p[:, t[i]] - p[:, t[(i + 1) % 3]], axis=0) for i in range(3)]
         return np.max(e, axis=0)

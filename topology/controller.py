@@ -105,24 +105,29 @@ class RefinementSettings:
     """Crack-tip refinement (Algorithm 1, line 6).
 
     When a cell coarser than ``size`` lies within ``trigger`` of a cell about to be
-    nucleated, every cell within ``radius`` of those cells is refined (conforming
-    red-green-blue) until its longest edge is ≤ ``size``. ``radius`` > ``trigger`` refines
-    ahead of the tip, so the mesh is rebuilt only every few nucleations.
+    nucleated, every cell within ``radius`` of those cells and of a track of length ``ahead``
+    ahead of each tip is refined (conforming red-green-blue) until its longest edge is
+    ≤ ``size`` (:func:`topology.refine.refine_around`). The track refines ahead of the tip, so
+    the mesh is rebuilt only every ~10 nucleations.
     """
 
     #: refine at all; False on fixed meshes (FMUs): use a pre-refined band instead
     enabled: bool = True
     #: target longest edge near the tip [m]; None: δ/4 (the calibration's resolution)
     size: float | None = None
-    #: refinement radius around the cells about to be nucleated [m]; None: 4d
+    #: refinement radius around the cells about to be nucleated and the track ahead of them [m];
+    #: None: 2.5d
     radius: float | None = None
+    #: length of the straight track refined ahead of each tip, along the growth direction [m];
+    #: None: 10d
+    ahead: float | None = None
     #: refine only if a coarse cell lies this close to them [m]; None: 1.5d
     trigger: float | None = None
     #: never refine beyond this many cells [-]
     max_cells: int = 2_000_000
 
     def __post_init__(self) -> None:
-        for k in ("size", "radius", "trigger"):
+        for k in ("size", "radius", "trigger", "ahead"):
             v = getattr(self, k)
             if v is not None and not (math.isfinite(v) and v > 0):
                 raise ValueError(f"topology.refinement.{k} = {v!r}: must be finite and > 0")

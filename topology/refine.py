@@ -1,10 +1,15 @@
 r"""Crack-tip mesh refinement and field transfer (seed Algorithm 1, line 6).
 
 Before each nucleation the controller asks :func:`refine_around` to refine the cells within
-``radius`` (default 4d, d the inclusion diameter) of the cells about to be nucleated (the
-active crack tips) until their longest edge is ≤ ``size`` (default δ/4, the resolution at
-which κ_δ was calibrated and p_c is mesh-converged), whenever a coarser cell lies within
-``trigger`` (default 1.5d) of them. Refinement is scikit-fem's conforming red-green-blue ``refined(marked)``,
+``radius`` (default 2.5d, d the inclusion diameter) of the cells about to be nucleated (the
+active crack tips) and of a straight track of length ``ahead`` (default 10d) ahead of each
+tip, in the direction from the damage behind the tip to the tip (:func:`ahead_points`),
+until their longest edge is ≤ ``size`` (default δ/4, the resolution at which κ_δ was
+calibrated and p_c is mesh-converged), whenever a coarser cell lies within ``trigger``
+(default 1.5d) of them. The track is the hysteresis: the tip can advance about ten
+inclusions before the next refinement (and rebuild of the simulation), while the band of
+fine cells beside the crack stays narrow (2 × 2.5d instead of a disc radius large enough for
+the same number of nucleations). Refinement is scikit-fem's conforming red-green-blue ``refined(marked)``,
 so the new mesh is *nested*: every new cell lies inside one old cell (its parent) and every
 new vertex is an old vertex or lies on an old edge. Transfers are therefore exact:
 
@@ -47,6 +52,7 @@ from components.mesh import Domain
 
 __all__ = [
     "RefinementResult",
+    "ahead_points",
     "interpolate_p1",
     "locate_points",
     "rebuild_simulation",
@@ -98,6 +104,49 @@ def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float
             break
         mesh = mesh.refined(np.flatnonzero(marked))
     return mesh
+
+
+def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length: float,
+                 spacing: float) -> Array:
+    """Points on a straight track of ``length`` ahead of each cluster of ``tips`` (n, 2).
+
+    ``tips`` are the centroids of the cells about to be nucleated; points closer than ``gap``
+    form one cluster (one crack tip). Its direction of growth points from the mean of the
+    damaged centroids ``behind`` within ``reach`` of the cluster's centre to that centre; a
+    cluster with no damage behind it gets no track. The track is sampled every ``spacing``.
+
+    Examples
+    --------
+    >>> tips = np.array([[1.0, 0.0]])
+    >>> behind = np.array([[0.0, 0.0], [0.5, 0.0]])
+    >>> ahead_points(tips, behind, gap=0.1, reach=1.0, length=1.0, spacing=0.5).tolist()
+    [[1.5, 0.0], [2.0, 0.0]]
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    tips = np.atleast_2d(np.asarray(tips, dtype=float))
+    behind = np.asarray(behind, dtype=float).reshape(-1, 2)
+    if tips.shape[0] == 0 or behind.shape[0] == 0 or length <= 0:
+        return np.empty((0, 2))
+    pairs = cKDTree(tips).query_pairs(gap, output_type="ndarray")
+    n = tips.shape[0]
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    n_comp, label = connected_components(graph, directed=False)
+    back = cKDTree(behind)
+    s = np.arange(1, int(np.floor(length / spacing + 1e-9)) + 1) * spacing
+    out = []
+    for i in range(n_comp):
+        centre = tips[label == i].mean(axis=0)
+        near = back.query_ball_point(centre, reach)
+        if not near:
+            continue
+        v = centre - behind[near].mean(axis=0)
+        norm = float(np.hypot(v[0], v[1]))
+        if norm <= 1e-12 * reach:
+            continue
+        out.append(centre + np.outer(s, v / norm))
+    return np.vstack(out) if out else np.empty((0, 2))
 
 
 def transfer_domain(old: Domain, mesh: MeshTri) -> tuple[Domain, NDArray[np.int64]]:
@@ -293,17 +342,23 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
     s = controller.settings
     rs = s.refinement
     size = rs.size if rs.size is not None else s.delta / 4.0
-    radius = rs.radius if rs.radius is not None else 4.0 * s.diameter
+    radius = rs.radius if rs.radius is not None else 2.5 * s.diameter
     trigger = rs.trigger if rs.trigger is not None else 1.5 * s.diameter
     sim = controller.simulation
     dom = sim.domain
     if not omega.any() or dom.n_cells >= rs.max_cells:
         return None
-    pts = dom.centroids[omega]
-    dist, _ = cKDTree(pts).query(dom.centroids, k=1, distance_upper_bound=2.0 * trigger)  # inf beyond
+    centroids = dom.centroids
+    pts = centroids[omega]
+    dist, _ = cKDTree(pts).query(centroids, k=1, distance_upper_bound=2.0 * trigger)  # inf beyond
     if not np.any((dist <= trigger) & (dom.h_cells() > size * (1 + 1e-9))):
         return None
-    mesh = refine_mesh_near(dom.mesh, pts, radius=max(radius, trigger), size=size, max_cells=rs.max_cells)
+    ahead = rs.ahead if rs.ahead is not None else 10.0 * s.diameter
+    behind = centroids[np.asarray(controller._damage, bool) & ~omega]
+    track = ahead_points(pts, behind, gap=2.0 * s.diameter, reach=4.0 * s.diameter, length=ahead,
+                         spacing=0.5 * s.diameter)
+    mesh = refine_mesh_near(dom.mesh, np.vstack([pts, track]), radius=max(radius, trigger), size=size,
+                            max_cells=rs.max_cells)
     if mesh.t.shape[1] == dom.n_cells:
         return None
     new_dom, parent = transfer_domain(dom, mesh)
