@@ -125,6 +125,7 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         ctl = topology.build_controller(scene, sim)
         sim = ctl.simulation
         n, dt = scene.time.steps, scene.time.dt
+        entry["mesh_cells_start"] = sim.domain.n_cells
         step_walls: list[float] = []
         k = 0
         counts0 = factorization_counts()
@@ -140,7 +141,10 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
                   f"CPU {time.process_time() - c0:.0f} s", file=sys.stderr, flush=True)
         entry.update(status="completed" if k == n else "budget", steps=k, steps_planned=n,
                      time_reached_s=float(sim.time), **ctl.summary())
-        entry.pop("mesh_history", None)
+        # issue 4 item 4: cells added per metre of new band (nucleated area over δ); the whole
+        # (time, cells, damaged length) history stays in the entry as mesh_history
+        grown = entry["nucleated_area_m2"] / ctl.settings.delta
+        entry["cells_per_m_new_band"] = (entry["mesh_cells"] - entry["mesh_cells_start"]) / grown if grown else None
         entry["max_step_wall_s"] = float(max(step_walls))
         entry["slowest_step"] = int(np.argmax(step_walls)) + 1
         entry.update({f"mechanics_{k}": v - counts0[k] for k, v in factorization_counts().items()})
@@ -168,8 +172,8 @@ def cost_table(results: dict) -> str:
     """The cost table of docs/paper-reproduction.md from the results JSON."""
     head = ("| scene | steps done of N | simulated time | events | refinements | cells at the end "
             "| wall time | CPU time | budget | slowest step (wall) | mechanics factorisations / low-rank updates "
-            "| backend |\n"
-            "|---|---|---|---|---|---|---|---|---|---|---|---|")
+            "| backend | cells added per m of new band |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for name in PAPER:
         e = results.get(name)
@@ -182,8 +186,13 @@ def cost_table(results: dict) -> str:
             f"| {e.get('budget_s', 600):.0f} s {e.get('budget_clock', 'wall')} "
             f"| {e['max_step_wall_s']:.0f} s (step {e.get('slowest_step', '?')}) "
             f"| {e.get('mechanics_factorizations', '?')} / {e.get('mechanics_updates', '?')} "
-            f"| {e.get('mechanics_backend', '?')} |")
+            f"| {e.get('mechanics_backend', '?')} | {_per_m(e)} |")
     return "\n".join(rows)
+
+
+def _per_m(entry: dict) -> str:
+    v = entry.get("cells_per_m_new_band")
+    return "—" if v is None else f"{v:.0f}"
 
 
 def _merge_results(results_path: Path, name: str, entry: dict) -> None:
