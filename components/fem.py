@@ -31,7 +31,6 @@ __all__ = [
     "definite_low_rank",
     "factorization_counts",
     "refactor",
-    "split_low_rank",
 ]
 
 
@@ -251,58 +250,6 @@ def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None
     return c, sign
 
 
-def split_low_rank(delta: sp.spmatrix, *, rank_tol: float = _RANK_TOL) -> tuple[sp.csc_matrix, sp.csc_matrix]:
-    """``(P, N)`` with ``delta = P Pᵀ − N Nᵀ`` for any symmetric sparse change.
-
-    An indefinite change (contact toggles: some cells stiffen while others soften) is split
-    per connected block of the rows it touches: each block ``delta[S_i, S_i]`` is
-    eigendecomposed, its positive eigenpairs go to P and its negative ones to N. Blocks far
-    apart stay uncoupled; a block's columns are dense on its own rows only, which are the
-    vertices of a few neighbouring cells. Eigenvalues below ``rank_tol`` of the largest are the
-    round-off of rigid modes and are dropped.
-
-    Examples
-    --------
-    >>> d = sp.csc_matrix(np.diag([2.0, -1.0, 0.0]))
-    >>> pos, neg = split_low_rank(d)
-    >>> bool(np.allclose((pos @ pos.T - neg @ neg.T).toarray(), d.toarray())), pos.shape[1], neg.shape[1]
-    (True, 1, 1)
-    """
-    from scipy.sparse.csgraph import connected_components
-
-    d = sp.csr_matrix(delta)
-    n = d.shape[0]
-    rows = np.unique(d.nonzero()[0])
-    block = d[rows][:, rows]
-    n_comp, label = connected_components(block, directed=False)
-    tol = rank_tol * float(np.abs(block.diagonal()).max(initial=0.0))
-    # (row indices, dense columns) per sign
-    parts: dict[int, list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {1: [], -1: []}
-    for i in range(n_comp):
-        sub = np.flatnonzero(label == i)
-        b = block[sub][:, sub].toarray()
-        lam, vec = np.linalg.eigh(0.5 * (b + b.T))
-        for sign in (1, -1):
-            keep = sign * lam > tol
-            if keep.any():
-                parts[sign].append((rows[sub], vec[:, keep] * np.sqrt(sign * lam[keep])))
-    return _stack_columns(parts[1], n), _stack_columns(parts[-1], n)
-
-
-def _stack_columns(parts: list[tuple[NDArray[np.int64], NDArray[np.float64]]], n: int) -> sp.csc_matrix:
-    """Sparse (n × Σ k_i) matrix of dense column blocks (k_i columns on the rows r_i)."""
-    data, ri, ci, k = [], [], [], 0
-    for r, cols in parts:
-        rr, cc = np.meshgrid(r, np.arange(k, k + cols.shape[1]), indexing="ij")
-        data.append(cols.ravel())
-        ri.append(rr.ravel())
-        ci.append(cc.ravel())
-        k += cols.shape[1]
-    if k == 0:
-        return sp.csc_matrix((n, 0))
-    return sp.csc_matrix((np.concatenate(data), (np.concatenate(ri), np.concatenate(ci))), shape=(n, k))
-
-
 class Factorization:
     """A direct factorisation reused for every right-hand side until the matrix changes.
 
@@ -374,18 +321,12 @@ class Factorization:
         if self._order is None:  # pragma: no cover - optional dependency
             self._order = np.argsort(self._chol.P())
         split = definite_low_rank(delta, self._order)
-        if split is None:  # indefinite (contact toggles both ways): an update and a downdate
-            pos, neg = split_low_rank(delta)
-            rank = pos.shape[1] + neg.shape[1]
-            if pos.shape[1]:  # pragma: no cover - optional dependency
-                self._chol.update_inplace(pos)
-            if neg.shape[1]:  # pragma: no cover - optional dependency
-                self._chol.update_inplace(neg, subtract=True)
-        else:
-            c, sign = split
-            rank = c.shape[1]
-            if rank:  # pragma: no cover - optional dependency
-                self._chol.update_inplace(c, subtract=sign < 0)
+        if split is None:  # an indefinite change (not a damage update): refactorise
+            return self._refactorised(A)
+        c, sign = split
+        rank = c.shape[1]
+        if rank:  # pragma: no cover - optional dependency
+            self._chol.update_inplace(c, subtract=sign < 0)
         self._A = A
         self.n_updates += 1
         self.update_rank += rank
