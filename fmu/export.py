@@ -42,6 +42,7 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 import components
+from components.interface import mean_stress_names
 
 from .bundle import (
     BUILD_INFO,
@@ -301,6 +302,12 @@ def export_all(spec: ComponentSpec, out_dir: str | Path, fmi_version: int = 2, *
     return SystemExport(mechanics=mech, flow=flow, ssd=ssd, ssp=ssp)
 
 
+def _connections(flow: Any) -> tuple[tuple[str, str, str], ...]:
+    """:data:`CONNECTIONS` with σ̄ in the form ``flow`` takes (cell means, or vertex values for P2)."""
+    sigma = mean_stress_names(flow)[0]
+    return tuple((a, b, sigma if v == "mean_total_stress" else v) for a, b, v in CONNECTIONS)
+
+
 def _connector_names(field: FmiField, fmi_version: int) -> list[str]:
     return field.scalar_names() if fmi_version == 2 else [field.name]
 
@@ -330,8 +337,10 @@ def write_ssd(spec: ComponentSpec, path: str | Path, fmi_version: int = 2, *,
                        description="prescribed well pressure")
     ET.SubElement(wp, q(_SSC, "Real"), unit="Pa")
     elements = ET.SubElement(system, q(_SSD, "Elements"))
-    fields = {kind: {f.name: f for f in fmi_fields(spec.build(kind).variables.values(), spec.n_nodes,
+    built = {kind: spec.build(kind) for kind in COMPONENTS}
+    fields = {kind: {f.name: f for f in fmi_fields(built[kind].variables.values(), spec.n_nodes,
                                                    spec.n_cells)} for kind in COMPONENTS}
+    exchanged = _connections(built["flow"])
     units = {"Pa"}
     for kind in COMPONENTS:
         comp = ET.SubElement(elements, q(_SSD, "Component"), name=kind, source=sources[kind],
@@ -339,9 +348,8 @@ def write_ssd(spec: ComponentSpec, path: str | Path, fmi_version: int = 2, *,
         conns = ET.SubElement(comp, q(_SSD, "Connectors"))
         for name, typ in (("n_nodes", "Integer"), ("n_cells", "Integer"), ("mesh_sha256", "String")):
             ET.SubElement(ET.SubElement(conns, q(_SSD, "Connector"), name=name, kind="parameter"), q(_SSC, typ))
-        wanted = [v for a, b, v in CONNECTIONS if kind in (a, b)] + (["well_pressure"] if kind == "flow" else [])
-        for var in wanted:
-            f = fields[kind][var]
+        wanted = [v for a, b, v in exchanged if kind in (a, b)] + (["well_pressure"] if kind == "flow" else [])
+        for f in (f for var in wanted for f in fields[kind].values() if f.variable == var):
             units.add(f.unit)
             for cname in _connector_names(f, fmi_version):
                 c = ET.SubElement(conns, q(_SSD, "Connector"), name=cname, kind=f.causality)
@@ -349,8 +357,8 @@ def write_ssd(spec: ComponentSpec, path: str | Path, fmi_version: int = 2, *,
     connections = ET.SubElement(system, q(_SSD, "Connections"))
     ET.SubElement(connections, q(_SSD, "Connection"), startConnector="well_pressure", endElement="flow",
                   endConnector="well_pressure")
-    for a, b, var in CONNECTIONS:
-        for cname in _connector_names(fields[a][var], fmi_version):
+    for a, b, var in exchanged:
+        for cname in (c for f in fields[a].values() if f.variable == var for c in _connector_names(f, fmi_version)):
             ET.SubElement(connections, q(_SSD, "Connection"), startElement=a, startConnector=cname,
                           endElement=b, endConnector=cname)
     unit_root = ET.SubElement(root, q(_SSD, "Units"))

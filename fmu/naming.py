@@ -48,7 +48,8 @@ COMPONENT_SUFFIXES: Mapping[int, tuple[str, ...]] = {2: ("x", "y"), 3: ("xx", "y
 
 #: parameters a master changes between steps (FMI variability ``tunable``); every other
 #: parameter (``initial_pressure``) is ``fixed``: it only counts before initialisation
-TUNABLE_PARAMETERS = frozenset({"reference_mean_total_stress", "stabilisation_scale"})
+TUNABLE_PARAMETERS = frozenset({"reference_mean_total_stress", "reference_mean_total_stress_vertices",
+                                "stabilisation_scale"})
 
 
 #: SI base-unit exponents of the units the components declare (FMI ``BaseUnit``)
@@ -128,7 +129,10 @@ def fmi_fields(variables: Iterable[Variable], n_nodes: int, n_cells: int) -> lis
         if var.ncomp == 1:
             suffixes: tuple[str, ...] = ("",)
         else:
-            cols = COMPONENT_SUFFIXES.get(var.ncomp, tuple(str(c + 1) for c in range(var.ncomp)))
+            if var.name.endswith("_vertices"):  # one value per cell vertex (P2 σ̄ exchange), not a tensor
+                cols = tuple(f"v{c + 1}" for c in range(var.ncomp))
+            else:
+                cols = COMPONENT_SUFFIXES.get(var.ncomp, tuple(str(c + 1) for c in range(var.ncomp)))
             suffixes = tuple(f"_{s}" for s in cols)
         for c, suffix in enumerate(suffixes):
             out.append(FmiField(

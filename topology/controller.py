@@ -67,6 +67,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from components.interface import mean_stress_names
+
 from .derivative import (
     fit_quadratic,
     kappa_from_fracture_energy,
@@ -846,9 +848,10 @@ class TopologyController:
         flow = getattr(self.simulation, "flow", None)
         if flow is None:
             return
-        sig = self.simulation.mechanics.get("mean_total_stress")
-        flow.set("reference_mean_total_stress", sig)
-        flow.set("mean_total_stress", sig)
+        name, ref = mean_stress_names(flow)  # cell means, or vertex values for a P2 exchange
+        sig = self.simulation.mechanics.get(name)
+        flow.set(ref, sig)
+        flow.set(name, sig)
 
     def _nucleate(self, omega: NDArray[np.bool_], beta: float, min_td: float, it: int) -> NucleationEvent:
         sim = self.simulation

@@ -37,6 +37,24 @@ def test_export_all_then_run_through_fmus_reproduces_the_in_process_run(tmp_path
     assert a["steps"] == b["steps"] == 4
 
 
+@pytest.mark.parametrize("fmi", ["2", "3"])
+def test_p2_scene_exchanges_vertex_stress_through_fmus(tmp_path, fmi, monkeypatch):
+    # P2 mechanics: the flow takes σ̄ at the cell vertices (flow.stress_exchange = "auto"); the
+    # FMUs carry it as three cell fields, tunable as reference, connected in the SSD by vertex
+    monkeypatch.setenv("TDFRAC_NO_PROGRESS", "1")
+    monkeypatch.setenv("TDFRAC_FMU_EXCHANGE", "fmi")
+    mandel = str(Path(SCENE).with_name("mandel.toml"))
+    p2 = ["--set", "mechanics.element=P2", "--set", "time.steps=3", "--set", "time.end=75 s"]
+    fmus = tmp_path / "fmus"
+    assert main(["export-fmu", mandel, "--all", "--fmi", fmi, "--out", str(fmus), *p2[:2]]) == 0
+    ssd = (fmus / "SystemStructure.ssd").read_text()
+    assert "mean_total_stress_vertices" in ssd
+    assert main(["run", mandel, *p2, "--fmu", str(fmus), "--out", str(tmp_path / "fmu_run")]) == 0
+    assert main(["run", mandel, *p2, "--out", str(tmp_path / "ref_run")]) == 0
+    # the same arithmetic in the same order on both paths: probes equal as printed
+    assert _probes(tmp_path / "fmu_run") == _probes(tmp_path / "ref_run")
+
+
 def test_export_one_component_and_refuse_a_mismatched_scene(tmp_path, capsys):
     out = tmp_path / "one"
     assert main(["export-fmu", SCENE, "--component", "flow", "--fmi", "3", "--out", str(out)]) == 0
