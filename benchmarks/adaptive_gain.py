@@ -183,9 +183,9 @@ TOPOLOGY = {
     "insitu_uniaxial": {"horizon": 1.8 * 3600, "dt": 432.0},
     "pressurized_crack": {"horizon": 19.3, "dt": 1.0},
     "insitu_biaxial": {"horizon": 1.8 * 3600, "dt": 432.0},
-    # §6.2 case 1: the first nucleation is at the end of the paper's step 42 (5.04 h); 3 steps more
-    # (Δt/16 would be 720 steps: the Δt/4 run is its reference)
-    "stratified_case1": {"horizon": 45 * 432.0, "dt": 432.0, "divisors": (1, 4)},
+    # §6.2 case 1 (open-crack D_T of topology/contact.py): the first nucleation is inside the
+    # paper's step 58 (6.88–6.96 h); 2 steps more (Δt/16 would be 960 steps: Δt/4 is the reference)
+    "stratified_case1": {"horizon": 60 * 432.0, "dt": 432.0, "divisors": (1, 4)},
 }
 #: fixed step divisors (1: the paper's step; the largest is the reference for p_c and damage)
 FIXED_DIVISORS = (1, 4, 16)
@@ -461,9 +461,9 @@ method under local error control grows like √accuracy (the number of steps gro
 TOPO_HEAD = """## Topology scenes: critical pressure and damage
 
 Horizons that cover the first nucleation and early propagation: 1.8 h of the seed's §6.1
-examples (p_c at ≈ 1.5 h, 1000 s of propagation after it), 45 paper steps (5.4 h) of the
-§6.2 stratified case 1 (its first nucleation is inside the paper's step 42, then 3 steps of
-propagation; the contact rule of `insitu_stress.follows_damage = "open"`) and 19.3 s of the
+examples (p_c at ≈ 1.5 h, 1000 s of propagation after it), 60 paper steps (7.2 h) of the
+§6.2 stratified case 1 (its first nucleation is inside the paper's step 58, then 2 steps of
+propagation; the contact rule of `insitu_stress.follows_damage = "open"` with the open-crack D_T) and 19.3 s of the
 Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δt = 24 h/200 = 432 s (Griffith:
 1 s); the fixed runs divide it by 1, 4 and 16 (§6.2: 1 and 4), and the finest fixed run is
 the reference for p_c and damage. The adaptive runs start with the paper's step; their
