@@ -48,6 +48,7 @@ WRAPPED = (
     ("snapshots (get_state, once per step)", FlowSolver, "get_state"),
     ("snapshots (get_state, once per step)", MechanicsSolver, "get_state"),
     ("convergence measures", SplitCoupler, "_residual"),
+    ("convergence measures", SplitCoupler, "_pressure_residual"),
     ("acceleration (Anderson)", Anderson, "update"),
 )
 STEP = (SplitCoupler, "_step")
@@ -98,12 +99,12 @@ def restore(saved) -> None:
             setattr(cls, name, fn)
 
 
-def profile(nx: int, warmup: int, steps: int) -> dict:
+def profile(nx: int, warmup: int, steps: int, iterate: str) -> dict:
     """One fresh run: per-iteration CPU milliseconds per label, and the rest of the step."""
     timer = ExclusiveTimer()
     saved = instrument(timer)
     try:
-        sim = build(nx)
+        sim = build(nx, iterate)
         for _ in range(warmup):
             sim.step(25.0)
         timer.on = True
@@ -191,16 +192,20 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--iterate", choices=("pressure", "stacked"), default="stacked",
+                    help="the coupling's fixed-point iterate (CouplingSettings.iterate)")
+    ap.add_argument("--no-write", action="store_true", help="print only, leave docs/ alone")
     args = ap.parse_args()
     rows = []
     for nx in args.sizes:
         load0 = os.getloadavg()[0]
-        row = median_rows([profile(nx, args.warmup, args.steps) for _ in range(args.repeats)])
+        row = median_rows([profile(nx, args.warmup, args.steps, args.iterate) for _ in range(args.repeats)])
         row["load_start"], row["load_end"] = load0, os.getloadavg()[0]  # 1-min load average
         rows.append(row)
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
-    DOCS.mkdir(exist_ok=True)
-    write(rows, args)
+    if not args.no_write:
+        DOCS.mkdir(exist_ok=True)
+        write(rows, args)
 
 
 if __name__ == "__main__":

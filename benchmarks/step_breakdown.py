@@ -54,8 +54,11 @@ PHASES = {  # row key: (timer, phase) pairs summed over both components / the co
 }
 
 
-def build(nx: int) -> Simulation:
-    """Mandel's quarter specimen on an nx × nx/10 mesh, undrained start (equilibrated)."""
+def build(nx: int, iterate: str = "stacked") -> Simulation:
+    """Mandel's quarter specimen on an nx × nx/10 mesh, undrained start (equilibrated).
+
+    ``iterate``: the coupling's fixed-point iterate (``CouplingSettings.iterate``).
+    """
     ny = max(2, nx // 10)
     d = rectangle(A, B, A / nx, nx=nx, ny=ny)
     consts = exact.BiotConstants(lam=1.65e9, mu=2.475e9, alpha=1.0, biot_modulus=1 / 6.0606e-11,
@@ -65,8 +68,8 @@ def build(nx: int) -> Simulation:
     p0 = exact.mandel_initial_pressure(a=A, force=F, consts=consts)
     mech = MechanicsParams(equilibrate_at_start=True, boundary_conditions=(
         Roller(boundary="left"), Roller(boundary="bottom"), RigidPlate(boundary="top", force=F)))
-    return Simulation.build(d, mat, mech, FlowParams(drained=("right",)), CouplingSettings(rel_tol=1e-8),
-                            initial_pressure=p0)
+    coupling = CouplingSettings(rel_tol=1e-8, iterate=iterate)
+    return Simulation.build(d, mat, mech, FlowParams(drained=("right",)), coupling, initial_pressure=p0)
 
 
 def measure(nx: int, steps: int) -> dict:

@@ -12,8 +12,22 @@ Every time step iterates until the pressure and the mean total stress stop chang
 Before every pass both components are rolled back to the start-of-step state with
 ``set_state``, so the loop works unchanged over FMUs; a component that declares itself
 ``memoryless`` (quasi-static mechanics: its step depends on its inputs alone) is not
-rolled back between passes, only when the step fails. The iteration variable is the flow
-input x = (p, σ̄); an acceleration (none, Aitken, Anderson/IQN-ILS) maps H(x^k) to x^{k+1}.
+rolled back between passes, only when the step fails.
+
+The iterate (``CouplingSettings.iterate``) is by default x = (p, σ̄), the flow input,
+stacked; the acceleration (none, Aitken, Anderson/IQN-ILS) maps H(x^k) to x^{k+1}. With
+``"pressure"`` it is the pressure y the mechanics receives: a pass runs the mechanics
+with y, then the flow with the σ̄(y) it returned and p^k = y, so H(y) is the flow's new
+pressure — the fixed-stress split cut between flow and mechanics instead of after the
+mechanics, the same iterates without acceleration. σ̄ follows from y, so the acceleration
+works on the node vector alone (the σ̄ block has about twice as many entries for P1, six
+times for the P2 vertex form); the convergence measures still take both p (H(y) − y)
+and σ̄ (the change of the mechanics output since the last pass). It is not the default:
+the fit then sees the p residual alone and the σ̄ measure is one pass behind, so Anderson
+needs more iterations (Mandel +9 %, the damaged band +20-50 %), which costs more than the
+shorter vectors save. The ``undrained`` split always iterates on the stack, with ε_v
+appended.
+
 A step that does not converge raises :class:`CouplingDidNotConverge` with its residual
 history; it never returns unconverged.
 """
@@ -80,6 +94,7 @@ class SplitCoupler:
         #: wall time of the coupler's own work: "exchange" (get/set/state), "acceleration"
         self.timer = PhaseTimer()
         self._flow_first = settings.scheme in ("fixed_stress", "fixed_strain")
+        self._on_pressure = settings.iterate == "pressure" and not self._with_eps
 
     def _stress_names(self, mechanics: Component, flow: Component) -> None:
         """The σ̄ variables exchanged: cell means, or the values at the cells' vertices (P2).
@@ -133,14 +148,19 @@ class SplitCoupler:
         s = self.settings
         self._rel_tol = s.rel_tol if rel_tol is None else float(rel_tol)
         saved = (self.flow.get_state(), self.mechanics.get_state())
-        x = self._start_vector()
+        x = self._start_pressure() if self._on_pressure else self._start_vector()
         self.acc.start_step()
         history: list[IterationResidual] = []
         for k in range(1, s.max_iterations + 1):
             self._restart(saved)
-            hx = self._pass(x, t, dt, well_pressure)
-            r = hx - x
-            history.append(self._residual(k, r, hx))
+            if self._on_pressure:
+                hx, sig = self._pressure_pass(x, t, dt, well_pressure)
+                r = hx - x
+                history.append(self._pressure_residual(k, r, hx, sig))
+            else:
+                hx = self._pass(x, t, dt, well_pressure)
+                r = hx - x
+                history.append(self._residual(k, r, hx))
             if self._converged(history[-1]):
                 self._finish()
                 report = StepReport(time=t + dt, dt=dt, iterations=k, converged=True,
@@ -175,6 +195,15 @@ class SplitCoupler:
                                      values=tuple(1.0 / sc for sc in scales))
         return np.concatenate(parts)
 
+    def _start_pressure(self) -> Vec:
+        """y⁰ = pⁿ with its scale; σ̄ⁿ is the reference of the first σ̄ change."""
+        p = self.flow.get("pressure")
+        self._sig_prev = self.flow.get(self._sig_ref).reshape(-1)
+        scale = max(float(np.max(np.abs(p))), 1.0)
+        self._scales = scale  # one block: a scalar makes the same products as a vector
+        self._weights = BlockWeights(stops=(p.size,), values=(1.0 / scale,))
+        return p
+
     def _restart(self, saved: tuple[ComponentState, ComponentState]) -> None:
         """Roll back before a pass; a memoryless mechanics needs no rollback between passes."""
         with self.timer("exchange"):
@@ -204,6 +233,13 @@ class SplitCoupler:
                 return np.concatenate([p, sig, eps])
         return np.concatenate([p, sig])
 
+    def _pressure_pass(self, y: Vec, t: float, dt: float, well_pressure: float | None) -> tuple[Vec, Vec]:
+        """Mechanics with y, then flow with σ̄(y) and p^k = y; returns (H(y), σ̄(y))."""
+        if well_pressure is not None:
+            self.flow.set("well_pressure", well_pressure)
+        sig, _ = self._mech(y, t, dt, None)
+        return self._flow(sig, y, t, dt), sig
+
     def _flow(self, sig: Vec, p_iter: Vec, t: float, dt: float) -> Vec:
         with self.timer("exchange"):
             self.flow.set(self._sig_in, sig.reshape(self._sig_shape))
@@ -225,7 +261,7 @@ class SplitCoupler:
 
     def _finish(self) -> None:
         """Close the step: σ̄^{n+1} is the mechanics output of the last pass, consistent with p^{n+1}."""
-        if self._flow_first:
+        if self._flow_first and not self._on_pressure:  # else the flow's own step set σ̄(y) as σ̄ⁿ⁺¹
             self.flow.set(self._sig_ref, self._last_sigma.reshape(self._sig_shape))
         self.acc.end_step()
 
@@ -246,22 +282,13 @@ class SplitCoupler:
     def _residual(self, k: int, r: Vec, hx: Vec) -> IterationResidual:
         """Convergence measures of r = H(x) − x for p and σ̄."""
         n, c = self._n_p, self._n_s
-        dp, ds = r[:n], r[n:n + c]
-        # ‖v‖ = √(v·v) as numpy computes it, each norm once; finite squares of p and σ̄
-        # imply finite p and σ̄ parts of H(x), so the full finiteness scan is rarely needed
-        hp, hs = hx[:n], hx[n:n + c]
-        sq = (dp.dot(dp), ds.dot(ds), hp.dot(hp), hs.dot(hs))
-        finite = np.all(np.isfinite(sq)) and np.all(np.isfinite(hx[n + c:]))
-        if not finite and not np.all(np.isfinite(hx)):
-            return IterationResidual(k, np.inf, np.inf, np.inf, np.inf)
-        ndp, nds, nhp, nhs = (float(np.sqrt(v)) for v in sq)
-        return IterationResidual(
-            iteration=k,
-            pressure_rms=ndp / np.sqrt(dp.size),
-            pressure_rel=ndp / max(nhp, 1e-300),
-            stress_rms=nds / np.sqrt(ds.size),
-            stress_rel=nds / max(nhs, 1e-300),
-        )
+        return _measures(k, r[:n], r[n:n + c], hx[:n], hx[n:n + c], hx[n + c:], hx)
+
+    def _pressure_residual(self, k: int, r: Vec, hy: Vec, sig: Vec) -> IterationResidual:
+        """Measures of r = H(y) − y and of the σ̄ change since the last pass (σ̄ⁿ at the first)."""
+        ds = sig - self._sig_prev
+        self._sig_prev = sig
+        return _measures(k, r, ds, hy, sig, _EMPTY, None)
 
     def _converged(self, r: IterationResidual) -> bool:
         s = self.settings
@@ -280,3 +307,26 @@ class SplitCoupler:
             raise CouplingDidNotConverge(
                 f"{self.settings.scheme} coupling diverged (residual grew ×{grow:.3g})",
                 time=t, dt=dt, history=tuple(history))
+
+
+_EMPTY = np.zeros(0)
+
+
+def _measures(k: int, dp: Vec, ds: Vec, hp: Vec, hs: Vec, rest: Vec, whole: Vec | None) -> IterationResidual:
+    """RMS and relative norms of the changes dp, ds against the new values hp, hs.
+
+    ‖v‖ = √(v·v) as numpy computes it, each norm once; finite squares of p and σ̄ imply
+    finite p and σ̄, so the full finiteness scan of ``whole`` (if any) is rarely needed.
+    """
+    sq = (dp.dot(dp), ds.dot(ds), hp.dot(hp), hs.dot(hs))
+    finite = np.all(np.isfinite(sq)) and np.all(np.isfinite(rest))
+    if not finite and (whole is None or not np.all(np.isfinite(whole))):
+        return IterationResidual(k, np.inf, np.inf, np.inf, np.inf)
+    ndp, nds, nhp, nhs = (float(np.sqrt(v)) for v in sq)
+    return IterationResidual(
+        iteration=k,
+        pressure_rms=ndp / np.sqrt(dp.size),
+        pressure_rel=ndp / max(nhp, 1e-300),
+        stress_rms=nds / np.sqrt(ds.size),
+        stress_rel=nds / max(nhs, 1e-300),
+    )

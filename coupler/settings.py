@@ -37,6 +37,11 @@ class CouplingSettings:
     relaxation: float = 1.0
     #: raise early when the residual grows by this factor over its first value
     divergence_factor: float = 1e8
+    #: the fixed-point iterate: "stacked" (pressure and σ̄ together; always so for 'undrained')
+    #: or "pressure" (the pressure the mechanics receives, σ̄ follows from it: a 3× shorter
+    #: vector for the acceleration, but Anderson fits p alone and the σ̄ measure is the change
+    #: between passes, so it takes more iterations — Mandel +9 %, damaged band +20-50 %)
+    iterate: Literal["pressure", "stacked"] = "stacked"
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
@@ -57,6 +62,8 @@ class CouplingSettings:
             raise ValueError(f"coupling.anderson_depth = {self.anderson_depth!r}: must be in [1, 100]")
         if not (isinstance(self.reuse, int) and 0 <= self.reuse <= 100):
             raise ValueError(f"coupling.reuse = {self.reuse!r}: must be in [0, 100]")
+        if self.iterate not in ("pressure", "stacked"):
+            raise ValueError(f"coupling.iterate = {self.iterate!r}: allowed 'pressure', 'stacked'")
         if not (0 < self.relaxation <= 2):
             raise ValueError(f"coupling.relaxation = {self.relaxation!r}: must be in (0, 2]")
 

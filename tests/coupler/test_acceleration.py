@@ -89,3 +89,38 @@ def test_block_weights_give_the_iteration_of_the_weight_vector(rng):
         assert np.array_equal(a, b)
     with pytest.raises(ValueError, match="blocks end at 70"):
         blocks.multiply(np.ones(5))
+
+
+def _mandel_run(make_mandel, acceleration, iterate):
+    from coupler import CouplingSettings
+
+    sim, *_ = make_mandel(h=2.0, coupling=CouplingSettings(acceleration=acceleration, rel_tol=1e-10,
+                                                           iterate=iterate))
+    sim.run(times=np.linspace(sim.time, 10.0, 11)[1:])
+    return sim
+
+
+def test_pressure_iterate_reaches_the_stacked_solution(make_mandel):
+    # the same fixed point, the loop cut elsewhere: both stop within rel. tol 1e-10 of it, so
+    # they agree to a few 1e-10 of the pressure (1e-8 leaves room for the accumulation over
+    # 10 steps, still 6 orders below Mandel's 2 % discretisation error)
+    stacked = _mandel_run(make_mandel, "anderson", "stacked")
+    pressure = _mandel_run(make_mandel, "anderson", "pressure")
+    p_s, p_p = stacked.field("pressure"), pressure.field("pressure")
+    assert np.abs(p_p - p_s).max() <= 1e-8 * np.abs(p_s).max()
+    u_s, u_p = stacked.field("displacement"), pressure.field("displacement")
+    assert np.abs(u_p - u_s).max() <= 1e-8 * np.abs(u_s).max()
+
+
+def test_anderson_on_the_pressure_cuts_iterations_by_1_5(make_mandel):
+    # issue 2's requirement holds for the one-block iterate too (measured 1.9×)
+    plain = sum(_mandel_run(make_mandel, "none", "pressure").iterations)
+    anderson = sum(_mandel_run(make_mandel, "anderson", "pressure").iterations)
+    assert plain >= 1.5 * anderson
+
+
+def test_unknown_iterate_is_refused():
+    from coupler import CouplingSettings
+
+    with pytest.raises(ValueError, match=r"coupling\.iterate = 'sigma'"):
+        CouplingSettings(iterate="sigma")
