@@ -124,8 +124,9 @@ class ComponentState:
 
     ``fields`` holds numpy arrays that the snapshot owns (components build it from fresh
     copies), ``extra`` any other picklable data. Mutating a live component after
-    ``get_state`` never changes a snapshot, and ``set_state`` copies out of it, so restoring
-    a snapshot never aliases it; :meth:`copy` gives an independent duplicate.
+    ``get_state`` never changes a snapshot, and ``set_state`` copies out of it (or, as the
+    flow does, holds its arrays read-only until its next ``get_state``), so restoring a
+    snapshot never lets the component change it; :meth:`copy` gives an independent duplicate.
 
     A snapshot is a value: do not write into its arrays. Components may skip, in
     ``set_state``, the fields they have not replaced since they took or last restored this

@@ -183,6 +183,8 @@ class FlowSolver(ComponentBase):
         #: identifies the values of (pⁿ, σ̄ⁿ): a fresh object whenever either is replaced, or the
         #: snapshot they were restored from (restoring it again leaves the step constants valid)
         self._start_token: object = object()
+        #: snapshot arrays held as live fields since set_state, made read-only (by id)
+        self._borrowed: dict[int, NDArray[np.float64]] = {}
         self._factor: Factorization | None = None
         self._factor_dt: float | None = None
         self.n_factorizations = 0
@@ -471,29 +473,68 @@ class FlowSolver(ComponentBase):
         return self._Csum
 
     # -- state -----------------------------------------------------------------------------
+    def _borrow(self, a: NDArray[np.float64]) -> None:
+        """Hold a snapshot's array as a live field: read-only until :meth:`_return_borrowed`."""
+        if a.flags.writeable:  # else read-only already (borrowed before, or by its owner)
+            a.flags.writeable = False
+            self._borrowed[id(a)] = a
+
+    def _return_borrowed(self) -> None:
+        """Replace every live field still holding a borrowed array by a copy; make them writeable."""
+        borrowed = getattr(self, "_borrowed", None)
+        if not borrowed:
+            self._borrowed = {}
+            return
+        copies: dict = {}  # fields that share one borrowed array share one copy
+
+        def own(a):
+            return copy_once(a, copies) if borrowed.get(id(a)) is a else a
+
+        self._p, self._sigma_ref, self._last_residual = own(self._p), own(self._sigma_ref), own(self._last_residual)
+        for name, v in self._inputs.items():
+            self._inputs[name] = own(v)
+        for a in borrowed.values():
+            a.flags.writeable = True
+        borrowed.clear()
+
     def _live_fields(self) -> dict[str, NDArray[np.float64]]:
         return {"p": self._p, "sigma_ref": self._sigma_ref, "residual": self._last_residual,
                 **{f"in:{k}": v for k, v in self._inputs.items()}}
 
     def get_state(self) -> ComponentState:
+        self._return_borrowed()
         return self._snapshot(extra={"last_dt": self._last_dt})
 
     def set_state(self, state: ComponentState) -> None:
-        """Restore a snapshot; copies back only the fields replaced since it was taken or restored."""
+        """Restore a snapshot by borrowing its arrays: no copy until the next :meth:`get_state`.
+
+        Only the fields replaced since the snapshot was taken or restored are restored. The
+        component never writes a live array in place, so it may hold the snapshot's own
+        arrays; they are made read-only meanwhile (a write into the snapshot raises instead
+        of changing the restored values), and :meth:`get_state` hands them back — copying
+        those still live — writeable again. A coupling pass replaces every borrowed field
+        it reads (σ̄^k, p^k, pⁿ⁺¹ …) before a snapshot is taken, so a rollback copies nothing.
+        """
         if state.component != self.name:
             raise InputError(f"flow.set_state: state belongs to '{state.component}'")
         f = state.fields
         if f["p"].shape != self._p.shape:
             raise InputError("flow.set_state: state is for another mesh")
         keys = self._changed_keys(state)
-        copies: dict = {}  # fields that share one array in the snapshot (σ̄ⁿ = σ̄^k) share one copy
-        self._restore_inputs({k: f[k] for k in keys if k.startswith("in:")}, copies)
+        for k in keys:
+            self._borrow(f[k])
+        for k in keys:
+            if k.startswith("in:"):
+                name = k[3:]
+                if name not in self._vars:
+                    raise InputError(f"flow.set_state: unknown input '{name}' in state")
+                self._store(name, f[k], owned=True)
         if "p" in keys:
-            self._p = copy_once(f["p"], copies)
+            self._p = f["p"]
         if "sigma_ref" in keys:
-            self._sigma_ref = copy_once(f["sigma_ref"], copies)
+            self._sigma_ref = f["sigma_ref"]
         if "residual" in keys:
-            self._last_residual = copy_once(f["residual"], copies)
+            self._last_residual = f["residual"]
         self._last_dt = float(state.extra["last_dt"])
         self._time = float(state.time)
         self._start_token = state  # (pⁿ, σ̄ⁿ) now hold this snapshot's values

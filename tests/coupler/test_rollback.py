@@ -121,3 +121,21 @@ def test_restoring_the_same_snapshot_again_restores_everything(sim, component, r
         assert set(now.fields) == set(state.fields)
         for k in state.fields:
             assert np.array_equal(now.fields[k], state.fields[k]), (round_, k)
+
+
+def test_flow_rollback_borrows_the_snapshot_read_only_until_the_next_snapshot(sim):
+    """The flow restores by holding the snapshot's arrays (no copy per pass): meanwhile a write
+    into the snapshot raises instead of silently changing the restored component, and the next
+    get_state hands them back writeable and no longer shared."""
+    f = sim.flow
+    state = f.get_state()
+    f.do_step(sim.time, 10.0)
+    f.set_state(state)
+    p = state.fields["p"]
+    with pytest.raises(ValueError, match="read-only"):
+        p[0] = np.nan
+    restored = f.get("pressure")
+    assert np.array_equal(restored, p)
+    f.get_state()  # hands the borrowed arrays back
+    p[...] = np.nan  # a (forbidden) write now only changes the old snapshot
+    assert np.array_equal(f.get("pressure"), restored)
