@@ -28,7 +28,8 @@ Vec = NDArray[np.float64]
 class BlockWeights:
     """Weights constant on consecutive blocks: ``values[i]`` on the entries ``stops[i-1]:stops[i]``.
 
-    The same products as multiplying by the expanded weight vector, without reading one.
+    The same products as multiplying by the expanded weight vector, without reading one; the
+    weighted inner products of :meth:`dots` are those of the expanded vector summed block by block.
 
     >>> BlockWeights(stops=(2, 3), values=(0.5, 2.0)).multiply(np.ones(3))
     array([0.5, 0.5, 2. ])
@@ -40,6 +41,15 @@ class BlockWeights:
     def __post_init__(self) -> None:
         if len(self.stops) != len(self.values) or list(self.stops) != sorted(self.stops):
             raise ValueError(f"BlockWeights: stops {self.stops} must increase, one per value {self.values}")
+
+    def dots(self, M: Vec, r: Vec) -> Vec:
+        """M (w∘w∘r) for the rows of M, block by block (one pass over M, no weighted copy)."""
+        out = np.zeros(M.shape[0])
+        start = 0
+        for stop, w in zip(self.stops, self.values, strict=True):
+            out += (w * w) * (M[:, start:stop] @ r[start:stop])
+            start = stop
+        return out
 
     def multiply(self, r: Vec) -> Vec:
         """w∘r as a fresh array."""
@@ -53,11 +63,13 @@ class BlockWeights:
         return out
 
 
-def _weighted(r: Vec, weights: Vec | BlockWeights | None) -> Vec:
-    """w∘r (a fresh array), or r itself without weights."""
+def _weighted_dots(M: Vec, r: Vec, weights: Vec | BlockWeights | None) -> Vec:
+    """The weighted inner products (w∘M_i)·(w∘r) of the rows M_i of M with r."""
     if weights is None:
-        return r
-    return weights.multiply(r) if isinstance(weights, BlockWeights) else r * weights
+        return M @ r
+    if isinstance(weights, BlockWeights):
+        return weights.dots(M, r)
+    return M @ (weights * weights * r)
 
 
 class NoAcceleration:
@@ -112,8 +124,10 @@ class Anderson:
     Without reuse, one pass over V per iteration gives both b = V r_k and the new row of the
     Gram matrix (V_i·Δr = V_i·r_k − V_i·r_{k−1}, the second term from the previous pass), and
     the fit may be weighted (:meth:`update` with ``weights``) instead of the caller scaling x
-    and H(x). With reuse the Gram matrix is formed from the stacked columns of all kept steps,
-    whose scaled vectors carry the scales of their own step.
+    and H(x): V then holds the unweighted Δr and the weights enter the inner products, block
+    by block for :class:`BlockWeights`, so no weighted copy of r is made. With reuse the Gram
+    matrix is formed from the stacked columns of all kept steps, whose scaled vectors carry
+    the scales of their own step.
     """
 
     def __init__(self, depth: int = 5, reuse: int = 0, initial_relaxation: float = 1.0,
@@ -160,19 +174,22 @@ class Anderson:
         self._count = min(self._count + 1, self.depth)
         return j
 
-    def _ring_gram(self, j: int | None, r: Vec) -> tuple[Vec, Vec, Vec, Vec] | None:
-        """(V, W, V Vᵀ, V r) of this step's rings, Gram row j updated from one pass over V."""
+    def _ring_gram(self, j: int | None, r: Vec, weights=None) -> tuple[Vec, Vec, Vec, Vec] | None:
+        """(V, W, V Vᵀ, V r) of this step's rings, Gram row j updated from one pass over V.
+
+        Inner products weighted by ``weights`` (see :func:`_weighted_dots`).
+        """
         k = self._count
         if not k:
             return None
         V = self._Vb[:k]
-        b = V @ r
+        b = _weighted_dots(V, r, weights)
         if j is not None:
             v = V[j]
             g = np.empty(k)
             kp = 0 if self._b_prev is None else self._b_prev.size  # rows of the last pass
             g[:kp] = b[:kp] - self._b_prev
-            g[j] = v @ v  # row j is new or was overwritten
+            g[j] = _weighted_dots(v[None, :], v, weights)[0]  # row j is new or was overwritten
             self._G[j, :k] = g
             self._G[:k, j] = g
         self._b_prev = b
@@ -204,11 +221,10 @@ class Anderson:
         if weights is not None and not self.takes_weights:
             raise ValueError("Anderson: weights need reuse = 0 (reused columns keep their own scaling)")
         r = hx - x if r is None else r
-        rw = _weighted(r, weights)
         self._buffers(r.size)
-        j = self._push(rw, hx) if self._r_prev is not None else None
-        self._r_prev, self._h_prev = rw, hx  # the caller hands over fresh arrays
-        mats = self._ring_gram(j, rw) if self.reuse == 0 else self._stacked_gram(r.size, rw)
+        j = self._push(r, hx) if self._r_prev is not None else None
+        self._r_prev, self._h_prev = r, hx  # the caller hands over fresh arrays
+        mats = self._ring_gram(j, r, weights) if self.reuse == 0 else self._stacked_gram(r.size, r)
         if mats is None:
             return x + self.omega0 * r
         V, W, G, b = mats  # rows are the difference vectors

@@ -70,8 +70,9 @@ def test_weights_are_refused_with_reuse():
 
 
 def test_block_weights_give_the_iteration_of_the_weight_vector(rng):
-    # the coupler passes one weight per block; the products, and so the iterates, are the same
-    # bits as with the expanded vector
+    # the coupler passes one weight per block; the weighted inner products are then summed block
+    # by block, the same sums in another order, so the iterates agree to rounding (1e-12 of the
+    # iterate: ~1e4 × eps through a least-squares fit with κ(G) ≲ 1e4)
     from coupler.acceleration import BlockWeights
 
     H, scale = _linear_map(rng)
@@ -86,7 +87,7 @@ def test_block_weights_give_the_iteration_of_the_weight_vector(rng):
             xs.append(x)
         runs.append(xs)
     for a, b in zip(*runs, strict=True):
-        assert np.array_equal(a, b)
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(a).max())
     with pytest.raises(ValueError, match="blocks end at 70"):
         blocks.multiply(np.ones(5))
 
