@@ -150,6 +150,7 @@ def write(rows: list[dict], args) -> None:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
+    args.warmup, args.steps, args.repeats = (int(rows[0][k]) for k in ("warmup", "steps", "repeats"))
     head = "| CPU ms per coupling iteration | " + " | ".join(f"{r['unknowns']:,} unknowns" for r in rows) + " |"
     lines = [
         "# One coupling iteration: where the CPU time goes",
@@ -168,7 +169,7 @@ def write(rows: list[dict], args) -> None:
         "|---|" + "---|" * len(rows),
     ]
     for k in keys:
-        if k in ("unknowns", "load_start", "load_end"):
+        if k in ("unknowns", "load_start", "load_end", "warmup", "steps", "repeats"):
             continue
         fmt = "{:,d}" if k == "iterations" or k.startswith("nonzeros") else "{:.2f}"
         name = f"**{k}**" if k in ("all but linear solves", "total per iteration") else k
@@ -181,8 +182,22 @@ def write(rows: list[dict], args) -> None:
         "Share of everything but the linear solves in a warm iteration: "
         + ", ".join(f"{100 * r['all but linear solves'] / r['total per iteration']:.1f} % at {r['unknowns']:,}"
                     for r in rows) + ".",
+        "",
+        *READING,
     ]
     (DOCS / "iteration-profile.md").write_text("\n".join(lines) + "\n")
+
+
+def read_csv(path: Path) -> list[dict]:
+    """Rows written by :func:`write`, numbers parsed."""
+    with open(path, newline="") as fh:
+        return [{k: (int(v) if k in ("unknowns", "iterations", "warmup", "steps", "repeats")
+                     or k.startswith("nonzeros") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+#: the reading of the measured numbers, rendered below the table
+READING: list[str] = []
 
 
 def main() -> None:
@@ -195,12 +210,18 @@ def main() -> None:
     ap.add_argument("--iterate", choices=("pressure", "stacked"), default="stacked",
                     help="the coupling's fixed-point iterate (CouplingSettings.iterate)")
     ap.add_argument("--no-write", action="store_true", help="print only, leave docs/ alone")
+    ap.add_argument("--render-only", action="store_true",
+                    help="rewrite iteration-profile.md from the existing iteration-profile.csv, no runs")
     args = ap.parse_args()
+    if args.render_only:
+        write(read_csv(DOCS / "iteration-profile.csv"), args)
+        return
     rows = []
     for nx in args.sizes:
         load0 = os.getloadavg()[0]
         row = median_rows([profile(nx, args.warmup, args.steps, args.iterate) for _ in range(args.repeats)])
         row["load_start"], row["load_end"] = load0, os.getloadavg()[0]  # 1-min load average
+        row["warmup"], row["steps"], row["repeats"] = args.warmup, args.steps, args.repeats
         rows.append(row)
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
     if not args.no_write:

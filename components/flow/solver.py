@@ -312,12 +312,15 @@ class FlowSolver(ComponentBase):
             # σ̄ at the vertices is linear in a cell: its α²/K_b and L terms take the consistent mass
             mass = self._op_M if self._vertices else self._op_avg
             beta = self._beta()
+            k_coef, l_coef = alpha**2 / kb, self._stab()
+            m_k = mass.weights @ k_coef
             self._coeff = {
                 "M_S": self._op_M.weights @ (1.0 / self.material.biot_modulus),
                 "A": w @ (self._inputs["permeability"] / self.material.viscosity),
                 "A_b": w @ beta if np.any(beta) else None,
-                "M_K": mass.weights @ (alpha**2 / kb),
-                "M_L": mass.weights @ self._stab(),
+                "M_K": m_k,
+                # L = α²/K_b cell by cell (cell-wise L, K_dr = K_b, scale 1): the same product
+                "M_L": m_k if np.array_equal(l_coef, k_coef) else mass.weights @ l_coef,
                 "C_K": self._C0.data * (alpha / kb)[self._C0_cells],
             }
             self._coeff_key = key
@@ -377,6 +380,8 @@ class FlowSolver(ComponentBase):
 
     def _iterate_operator(self, c: dict[str, NDArray[np.float64]]) -> sp.csr_matrix | None:
         """R_k = M_L − M_K, or None where L = α²/K_b makes it vanish (to rounding)."""
+        if c["M_L"] is c["M_K"]:  # the same coefficients: exactly zero, no pass needed
+            return None
         diff = c["M_L"] - c["M_K"]
         scale = max(_abs_max(c["M_K"]), _abs_max(c["M_L"]), 1e-300)
         return self._pattern_matrix(diff) if _abs_max(diff) > 1e-13 * scale else None
