@@ -183,6 +183,8 @@ def write(rows: list[dict], args) -> None:
         + ", ".join(f"{100 * r['all but linear solves'] / r['total per iteration']:.1f} % at {r['unknowns']:,}"
                     for r in rows) + ".",
         "",
+        *bounds(rows),
+        "",
         *READING,
     ]
     (DOCS / "iteration-profile.md").write_text("\n".join(lines) + "\n")
@@ -196,8 +198,48 @@ def read_csv(path: Path) -> list[dict]:
                 for r in csv.DictReader(fh)]
 
 
-#: the reading of the measured numbers, rendered below the table
-READING: list[str] = []
+#: rows that are mostly sparse mat-vecs (mechanics right-hand side and σ̄, flow right-hand side)
+SPMV_ROWS = ("mechanics do_step: right-hand side, solution", "mechanics get: σ̄ (and other outputs)",
+             "flow do_step: right-hand side, solution")
+ACC_ROW = "acceleration (Anderson)"
+
+
+def bounds(rows: list[dict]) -> list[str]:
+    """Per size: the budget the 10 % target leaves (solves / 9) against what the rows take."""
+    out = ["What the 10 % target leaves: everything but the solves at most solves / 9 per iteration."]
+    for r in rows:
+        budget = r[LABELS[0]] / 9.0
+        spmv = sum(r[k] for k in SPMV_ROWS)
+        nnz = sum(v for k, v in r.items() if k.startswith("nonzeros"))
+        rest = r["all but linear solves"] - spmv - r[ACC_ROW]
+        out.append(f"* {r['unknowns']:,} unknowns: budget {budget:.2f} ms; the three mat-vec rows take "
+                   f"{spmv:.2f} ms ({nnz:,} nonzeros, {1e6 * spmv / nnz:.1f} ns each with their vector "
+                   f"passes), Anderson {r[ACC_ROW]:.2f} ms, all other rows {rest:.2f} ms — "
+                   + ("**met**." if r["all but linear solves"] <= budget else
+                      f"**not met**, {r['all but linear solves'] - budget:.2f} ms over."))
+    return out
+
+
+#: the reading of the measured numbers, rendered below the table (figures from runs of this script)
+READING: list[str] = [
+    "Reading. The share depends on the load: under less load the back-substitutions speed up more",
+    "than the rest (at 1.1e5 unknowns 16.0 ms here against 24.5 ms under a load of 9.8 for commit",
+    "1c5a7cc), so compare versions side by side. Run alternately from 1c5a7cc and from this version",
+    "(`--sizes 600`, three times each, load 4.7–5.0), everything but the back-substitutions took",
+    "4.87, 4.67, 4.84 ms before against 4.36, 4.16, 4.27 ms after (−11 %): the flow's rollback",
+    "borrows its snapshot instead of copying it (0.25 → 0.05 ms), Anderson takes the block weights",
+    "inside its inner products (1.01–1.04 → 0.93–0.97 ms). Iteration counts and results are",
+    "unchanged (to rounding).",
+    "",
+    "At 1.1e5 unknowns the target is out of reach for this structure: the three mat-vec rows alone",
+    "exceed the budget. At 1.1e6 the mat-vecs and Anderson (about 20 passes over the stacked",
+    "(p, σ̄) vector, memory-bound) leave too little for the exchange, snapshots and Python. Anderson",
+    "on the pressure block alone (`--iterate pressure`, `coupling.iterate`) shortens its vectors 3×:",
+    "one run at 1.1e5 unknowns (before the two changes above) gave 4.38 ms outside the solves per",
+    "iteration against 5.13 ms for the stacked iterate in the same session, but 28 coupling",
+    "iterations instead of 26 for these three steps (its fit sees the p residual only and its σ̄",
+    "measure lags one pass), so a step costs more; it is not the default.",
+]
 
 
 def main() -> None:
