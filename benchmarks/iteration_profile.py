@@ -48,6 +48,7 @@ WRAPPED = (
     ("snapshots (get_state, once per step)", FlowSolver, "get_state"),
     ("snapshots (get_state, once per step)", MechanicsSolver, "get_state"),
     ("convergence measures", SplitCoupler, "_residual"),
+    ("convergence measures", SplitCoupler, "_pressure_residual"),
     ("acceleration (Anderson)", Anderson, "update"),
 )
 STEP = (SplitCoupler, "_step")
@@ -98,12 +99,12 @@ def restore(saved) -> None:
             setattr(cls, name, fn)
 
 
-def profile(nx: int, warmup: int, steps: int) -> dict:
+def profile(nx: int, warmup: int, steps: int, iterate: str) -> dict:
     """One fresh run: per-iteration CPU milliseconds per label, and the rest of the step."""
     timer = ExclusiveTimer()
     saved = instrument(timer)
     try:
-        sim = build(nx)
+        sim = build(nx, iterate)
         for _ in range(warmup):
             sim.step(25.0)
         timer.on = True
@@ -149,6 +150,7 @@ def write(rows: list[dict], args) -> None:
         w = csv.DictWriter(fh, fieldnames=keys)
         w.writeheader()
         w.writerows(rows)
+    args.warmup, args.steps, args.repeats = (int(rows[0][k]) for k in ("warmup", "steps", "repeats"))
     head = "| CPU ms per coupling iteration | " + " | ".join(f"{r['unknowns']:,} unknowns" for r in rows) + " |"
     lines = [
         "# One coupling iteration: where the CPU time goes",
@@ -167,7 +169,7 @@ def write(rows: list[dict], args) -> None:
         "|---|" + "---|" * len(rows),
     ]
     for k in keys:
-        if k in ("unknowns", "load_start", "load_end"):
+        if k in ("unknowns", "load_start", "load_end", "warmup", "steps", "repeats"):
             continue
         fmt = "{:,d}" if k == "iterations" or k.startswith("nonzeros") else "{:.2f}"
         name = f"**{k}**" if k in ("all but linear solves", "total per iteration") else k
@@ -180,8 +182,64 @@ def write(rows: list[dict], args) -> None:
         "Share of everything but the linear solves in a warm iteration: "
         + ", ".join(f"{100 * r['all but linear solves'] / r['total per iteration']:.1f} % at {r['unknowns']:,}"
                     for r in rows) + ".",
+        "",
+        *bounds(rows),
+        "",
+        *READING,
     ]
     (DOCS / "iteration-profile.md").write_text("\n".join(lines) + "\n")
+
+
+def read_csv(path: Path) -> list[dict]:
+    """Rows written by :func:`write`, numbers parsed."""
+    with open(path, newline="") as fh:
+        return [{k: (int(v) if k in ("unknowns", "iterations", "warmup", "steps", "repeats")
+                     or k.startswith("nonzeros") else float(v)) for k, v in r.items()}
+                for r in csv.DictReader(fh)]
+
+
+#: rows that are mostly sparse mat-vecs (mechanics right-hand side and σ̄, flow right-hand side)
+SPMV_ROWS = ("mechanics do_step: right-hand side, solution", "mechanics get: σ̄ (and other outputs)",
+             "flow do_step: right-hand side, solution")
+ACC_ROW = "acceleration (Anderson)"
+
+
+def bounds(rows: list[dict]) -> list[str]:
+    """Per size: the budget the 10 % target leaves (solves / 9) against what the rows take."""
+    out = ["What the 10 % target leaves: everything but the solves at most solves / 9 per iteration."]
+    for r in rows:
+        budget = r[LABELS[0]] / 9.0
+        spmv = sum(r[k] for k in SPMV_ROWS)
+        nnz = sum(v for k, v in r.items() if k.startswith("nonzeros"))
+        rest = r["all but linear solves"] - spmv - r[ACC_ROW]
+        out.append(f"* {r['unknowns']:,} unknowns: budget {budget:.2f} ms; the three mat-vec rows take "
+                   f"{spmv:.2f} ms ({nnz:,} nonzeros, {1e6 * spmv / nnz:.1f} ns each with their vector "
+                   f"passes), Anderson {r[ACC_ROW]:.2f} ms, all other rows {rest:.2f} ms — "
+                   + ("**met**." if r["all but linear solves"] <= budget else
+                      f"**not met**, {r['all but linear solves'] - budget:.2f} ms over."))
+    return out
+
+
+#: the reading of the measured numbers, rendered below the table (figures from runs of this script)
+READING: list[str] = [
+    "Reading. The share depends on the load: under less load the back-substitutions speed up more",
+    "than the rest (at 1.1e5 unknowns 16.0 ms here against 24.5 ms under a load of 9.8 for commit",
+    "1c5a7cc), so compare versions side by side. Run alternately from 1c5a7cc and from this version",
+    "(`--sizes 600`, three times each, load 4.7–5.0), everything but the back-substitutions took",
+    "4.87, 4.67, 4.84 ms before against 4.36, 4.16, 4.27 ms after (−11 %): the flow's rollback",
+    "borrows its snapshot instead of copying it (0.25 → 0.05 ms), Anderson takes the block weights",
+    "inside its inner products (1.01–1.04 → 0.93–0.97 ms). Iteration counts and results are",
+    "unchanged (to rounding).",
+    "",
+    "At 1.1e5 unknowns the target is out of reach for this structure: the three mat-vec rows alone",
+    "exceed the budget. At 1.1e6 the mat-vecs and Anderson (about 20 passes over the stacked",
+    "(p, σ̄) vector, memory-bound) leave too little for the exchange, snapshots and Python. Anderson",
+    "on the pressure block alone (`--iterate pressure`, `coupling.iterate`) shortens its vectors 3×:",
+    "one run at 1.1e5 unknowns (before the two changes above) gave 4.38 ms outside the solves per",
+    "iteration against 5.13 ms for the stacked iterate in the same session, but 28 coupling",
+    "iterations instead of 26 for these three steps (its fit sees the p residual only and its σ̄",
+    "measure lags one pass), so a step costs more; it is not the default.",
+]
 
 
 def main() -> None:
@@ -191,16 +249,26 @@ def main() -> None:
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--steps", type=int, default=3)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--iterate", choices=("pressure", "stacked"), default="stacked",
+                    help="the coupling's fixed-point iterate (CouplingSettings.iterate)")
+    ap.add_argument("--no-write", action="store_true", help="print only, leave docs/ alone")
+    ap.add_argument("--render-only", action="store_true",
+                    help="rewrite iteration-profile.md from the existing iteration-profile.csv, no runs")
     args = ap.parse_args()
+    if args.render_only:
+        write(read_csv(DOCS / "iteration-profile.csv"), args)
+        return
     rows = []
     for nx in args.sizes:
         load0 = os.getloadavg()[0]
-        row = median_rows([profile(nx, args.warmup, args.steps) for _ in range(args.repeats)])
+        row = median_rows([profile(nx, args.warmup, args.steps, args.iterate) for _ in range(args.repeats)])
         row["load_start"], row["load_end"] = load0, os.getloadavg()[0]  # 1-min load average
+        row["warmup"], row["steps"], row["repeats"] = args.warmup, args.steps, args.repeats
         rows.append(row)
         print({k: (round(v, 3) if isinstance(v, float) else v) for k, v in row.items()}, flush=True)
-    DOCS.mkdir(exist_ok=True)
-    write(rows, args)
+    if not args.no_write:
+        DOCS.mkdir(exist_ok=True)
+        write(rows, args)
 
 
 if __name__ == "__main__":

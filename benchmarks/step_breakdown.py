@@ -54,8 +54,11 @@ PHASES = {  # row key: (timer, phase) pairs summed over both components / the co
 }
 
 
-def build(nx: int) -> Simulation:
-    """Mandel's quarter specimen on an nx × nx/10 mesh, undrained start (equilibrated)."""
+def build(nx: int, iterate: str = "stacked") -> Simulation:
+    """Mandel's quarter specimen on an nx × nx/10 mesh, undrained start (equilibrated).
+
+    ``iterate``: the coupling's fixed-point iterate (``CouplingSettings.iterate``).
+    """
     ny = max(2, nx // 10)
     d = rectangle(A, B, A / nx, nx=nx, ny=ny)
     consts = exact.BiotConstants(lam=1.65e9, mu=2.475e9, alpha=1.0, biot_modulus=1 / 6.0606e-11,
@@ -65,8 +68,8 @@ def build(nx: int) -> Simulation:
     p0 = exact.mandel_initial_pressure(a=A, force=F, consts=consts)
     mech = MechanicsParams(equilibrate_at_start=True, boundary_conditions=(
         Roller(boundary="left"), Roller(boundary="bottom"), RigidPlate(boundary="top", force=F)))
-    return Simulation.build(d, mat, mech, FlowParams(drained=("right",)), CouplingSettings(rel_tol=1e-8),
-                            initial_pressure=p0)
+    coupling = CouplingSettings(rel_tol=1e-8, iterate=iterate)
+    return Simulation.build(d, mat, mech, FlowParams(drained=("right",)), coupling, initial_pressure=p0)
 
 
 def measure(nx: int, steps: int) -> dict:
@@ -230,38 +233,28 @@ def write_markdown(rows: list[dict], steps: int, repeats: int) -> None:
         "",
         *verdict(rows),
         "",
-        "Reading. The measure is the one of earlier versions of this file: this file at commit 7906784",
-        "reported 20.4 % / 15.1 % (wall) and 20.1 % / 14.9 % (CPU) at 1.1e5 / 1.1e6 unknowns, measured",
-        "with less load on the machine (at commit 63aae6a: 28.8 % / 25.1 %). Changed since 7906784, with",
-        "the same iteration counts and results equal to rounding: the mechanics keeps its reduced",
-        "solution ũ and evaluates σ̄ = c + S_u ũ + S_p p with two accumulating mat-vecs (no full",
-        "displacement T ũ + u_D per iteration, no temporaries); its right-hand side is one accumulating",
-        "mat-vec; the flow folds R_n pⁿ + C_K σ̄ⁿ − S_fd p_D into one constant per step and does one",
-        "accumulating mat-vec per iteration; finiteness checks are one dot product; Anderson weights its",
-        "residual per block; snapshots copy arrays shared by two fields once",
-        "(`docs/design.md`, \"No repeated work in the loop\").",
+        "Reading. The measure is the one of earlier versions of this file: at commit 1c5a7cc it",
+        "reported 24.1 % / 17.1 % (wall) and 23.0 % / 17.1 % (CPU) at 1.1e5 / 1.1e6 unknowns under a",
+        "load of 9 on the 2 cores (at 7906784: 20.1 % / 14.9 % CPU with less load). Changed since",
+        "1c5a7cc, with the same iteration counts and results equal to rounding: the flow's rollback",
+        "borrows the snapshot's arrays read-only instead of copying them; Anderson takes the block",
+        "weights inside its inner products (no weighted copy of the residual); the flow's first step",
+        "of a Δt reuses M_K as M_L when L = α²/K_b cell by cell. This 3-step measure carries the",
+        "first step's flow assembly (column `assembly`) and the other work of the first step of a new",
+        "Δt; a warm iteration alone is in `docs/iteration-profile.md`, with the budget the target",
+        "leaves and what bounds the rest.",
         "",
-        "What that bought is smaller than the load swings of this shared machine, so it was measured",
-        "side by side: `benchmarks/iteration_profile.py` (a warm iteration, CPU time per method) at",
-        "1.1e5 unknowns, run alternately from commit 3c2fd41 (before) and from this version under the",
-        "same load (7–9 on 2 cores), gave 6.71 and 6.96 ms before against 6.26 and 6.03 ms after for",
-        "everything but the back-substitutions (−10 %). The tables above are one run of this version",
-        "under the load stated at the top, higher than for the 7906784 run; the first step's flow",
-        "assembly and factorisation varied most between the two runs (at 1.1e6 unknowns 0.65 s and",
-        "1.3 s of CPU here against 0.47 s and 3.1 s there), and a cheaper factorisation alone raises",
-        "the fraction, since it is counted with the linear solves.",
-        "",
-        "Why 10 % is not reached, from `docs/iteration-profile.md` (times and nonzeros): what is left",
-        "is memory traffic in sparse mat-vecs and vector passes whose data the back-substitutions have",
-        "evicted from the caches.",
-        "Per iteration the mechanics needs 1.0e6 nonzeros at 1.1e5 unknowns (right-hand side TᵀB p,",
-        "0.49e6; σ̄ from ũ and p, 0.50e6), the flow 0.22e6, and Anderson reads its five V and five W",
-        "vectors once each; on this machine a cold nonzero costs about 2 ns, so these alone are ≈ 3.7 ms",
-        "against ≈ 24 ms of back-substitutions. Left to try: for P1 only, B = Dᵀ diag(α|T|) P̄ would let",
-        "the right-hand side reuse P̄ p and Dᵀ (−20 % of the mechanics' nonzeros); restoring the flow's",
-        "snapshot lazily (most restored fields are overwritten before they are read); fused kernels",
-        "(compiled code) for Anderson's two passes; and, for this 3-step measure, assembling the flow's",
-        "Δt-independent coefficients when the inputs are set instead of in the first step.",
+        "Why 10 % is not reached: what is left is memory traffic in sparse mat-vecs and vector passes",
+        "whose data the back-substitutions have evicted from the caches. Per iteration the mechanics",
+        "needs 1.0e6 nonzeros at 1.1e5 unknowns (right-hand side TᵀB p, 0.49e6; σ̄ from ũ and p, 0.50e6),",
+        "the flow 0.22e6, at about 2 ns per cold nonzero; Anderson makes about 20 passes over the",
+        "stacked (p, σ̄) vector. Tried and not the default: Anderson on the pressure block alone",
+        "(`coupling.iterate = \"pressure\"`, 3× shorter vectors) needs more iterations than it saves",
+        "(`docs/iteration-profile.md`). Left to try: for P1 only, B = Dᵀ diag(α|T|) P̄ would let the",
+        "right-hand side reuse P̄ p and Dᵀ (−20 % of the mechanics' nonzeros); fused kernels (compiled",
+        "code) for Anderson's passes and the mat-vecs with their vector updates; and a cheaper first",
+        "step of a Δt (the flow's coefficient mat-vecs and block gathers: the `assembly` column, and",
+        "at 1.1e6 unknowns the 3-step figure per iteration is 73 ms against 40 ms in a warm iteration).",
     ]
     (DOCS / "step-breakdown.md").write_text("\n".join(lines) + "\n")
 
