@@ -934,6 +934,8 @@ class Coupling:
     reuse: int = param(Integer(ge=0, le=100), _CS.reuse)
     relaxation: float = param(Number(gt=0, le=2), _CS.relaxation)
     divergence_factor: float = param(Number(gt=1), _CS.divergence_factor)
+    iterate: str = param(Choice(("stacked", "pressure")), _CS.iterate,
+                         "fixed-point iterate the acceleration works on: p and σ̄ stacked, or p alone")
 
     def settings(self) -> CouplingSettings:
         return CouplingSettings(**{k: getattr(self, k) for k in _specs(Coupling)})
