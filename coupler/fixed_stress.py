@@ -109,9 +109,8 @@ class SplitCoupler:
             if out is None or out.causality is not Causality.OUTPUT:
                 raise ValueError(f"the flow takes '{self._sig_in}' (FlowParams(stress_exchange='vertices')) but "
                                  "the mechanics has no such output (P2 mechanics provides it; P1 needs 'cell_mean')")
-            self._sig_shape: tuple[int, ...] = (flow.n_cells, 3)
-        else:
-            self._sig_shape = (flow.n_cells,)
+        ncomp = flow.variables[self._sig_in].ncomp  # the shape the flow declares, not a second copy of it
+        self._sig_shape: tuple[int, ...] = (flow.n_cells, ncomp) if ncomp > 1 else (flow.n_cells,)
         self._n_s = int(np.prod(self._sig_shape))
 
     # -- set-up ---------------------------------------------------------------------
