@@ -34,13 +34,11 @@ history; it never returns unconverged.
 
 from __future__ import annotations
 
-from functools import lru_cache
-
 import numpy as np
 from numpy.typing import NDArray
-from threadpoolctl import ThreadpoolController
 
 from components.interface import Causality, Component, ComponentState, mean_stress_names
+from components.threads import single_blas_thread
 from components.timing import PhaseTimer
 
 from .acceleration import BlockWeights, make_acceleration
@@ -48,15 +46,6 @@ from .settings import CouplingDidNotConverge, CouplingSettings, IterationResidua
 
 __all__ = ["SplitCoupler"]
 
-
-@lru_cache(maxsize=1)
-def _blas_controller() -> ThreadpoolController:
-    return ThreadpoolController()  # scanning the loaded libraries costs ~10 ms: do it once
-
-
-def _single_blas_thread():
-    """Context manager limiting BLAS to one thread for the duration of a coupled step."""
-    return _blas_controller().limit(limits=1, user_api="blas")
 
 Vec = NDArray[np.float64]
 
@@ -140,7 +129,7 @@ class SplitCoupler:
         """
         # BLAS threads inside the loop only add latency to the many small vector operations
         # (performance.md §4: 3× slower back-substitutions with 2 threads; norms 7-300×)
-        with _single_blas_thread():
+        with single_blas_thread():
             return self._step(t, dt, well_pressure, rel_tol)
 
     def _step(self, t: float, dt: float, well_pressure: float | None, rel_tol: float | None) -> StepReport:

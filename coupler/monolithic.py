@@ -27,6 +27,7 @@ import scipy.sparse.linalg as spla
 from components.flow import FlowSolver
 from components.interface import mean_stress_names
 from components.mechanics import MechanicsSolver
+from components.threads import single_blas_thread
 
 from .settings import CouplingSettings, StepReport
 
@@ -94,7 +95,12 @@ class MonolithicCoupler:
 
     def step(self, t: float, dt: float, well_pressure: float | None = None,
              rel_tol: float | None = None) -> StepReport:
-        """Advance from ``t`` to ``t + dt`` with one block solve (``rel_tol`` is unused)."""
+        """Advance from ``t`` to ``t + dt`` with one block solve (``rel_tol`` is unused; one
+        BLAS thread, :mod:`components.threads`)."""
+        with single_blas_thread():
+            return self._step(t, dt, well_pressure)
+
+    def _step(self, t: float, dt: float, well_pressure: float | None) -> StepReport:
         m, f = self.mechanics, self.flow
         if well_pressure is not None:
             f.set("well_pressure", well_pressure)

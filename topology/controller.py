@@ -68,6 +68,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from components.interface import mean_stress_names
+from components.threads import single_blas_thread
 
 from .derivative import (
     fit_quadratic,
@@ -676,8 +677,12 @@ class TopologyController:
 
         ``sim`` must be :attr:`simulation` (the argument exists for the runner's callback
         signature). Afterwards continue with :attr:`simulation`, which changes when the
-        mesh was refined.
+        mesh was refined. Runs with one BLAS thread (:mod:`components.threads`).
         """
+        with single_blas_thread():
+            return self._after_step(sim)
+
+    def _after_step(self, sim: Any | None) -> list[NucleationEvent]:
         if sim is not None and sim is not self.simulation:
             raise ValueError("after_step: the simulation is not controller.simulation "
                              "(after a refinement, continue with controller.simulation)")
