@@ -43,6 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scene", default="insitu_uniaxial")
     ap.add_argument("--steps", type=int, default=16)
     ap.add_argument("--from-step", type=int, default=13, help="first profiled step (0-based)")
+    ap.add_argument("--dump", type=Path, default=None, help="also write the raw pstats to this file")
     a = ap.parse_args(argv)
     if a.steps < 1 or not (0 <= a.from_step < a.steps):
         ap.error(f"--steps {a.steps!r} / --from-step {a.from_step!r}: need 0 <= from-step < steps")
@@ -65,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"step {k + 1}: wall {time.perf_counter() - t1:.2f} s, CPU {time.process_time() - c1:.2f} s, "
               f"events {len(ctl.events)}, refinements {ctl.refinements}, cells {sim.domain.n_cells}", flush=True)
     stats = pstats.Stats(prof)
+    if a.dump is not None:
+        stats.dump_stats(a.dump)
     total = stats.total_tt
     print(f"profiled CPU time: {total:.1f} s")
     for name, (suffix, func) in PHASES.items():

@@ -110,11 +110,27 @@ def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool
     if idx.size == 0:
         return out
     pts, wts = c[idx], w[idx]
-    for k, nb in enumerate(cKDTree(pts).query_ball_point(pts, r=radius)):
-        q, qw = pts[nb], wts[nb]
-        d = q - (qw[:, None] * q).sum(axis=0) / qw.sum()
-        cov = (qw[:, None, None] * d[:, :, None] * d[:, None, :]).sum(axis=0)
-        out[idx[k]] = np.linalg.eigh(cov)[1][:, 0]
+    # every damaged cell with its neighbours within the radius (itself included), as the
+    # directed pairs (i, j); the weighted covariance about the neighbourhood's mean is formed
+    # from the offsets q_j − q_i, which keeps it free of cancellation far from the origin
+    pairs = cKDTree(pts).query_pairs(r=radius, output_type="ndarray")
+    own = np.arange(idx.size)
+    i = np.concatenate([pairs[:, 0], pairs[:, 1], own])
+    j = np.concatenate([pairs[:, 1], pairs[:, 0], own])
+    d = pts[j] - pts[i]
+    wj = wts[j]
+    m = idx.size
+
+    def total(v: Array) -> Array:
+        return np.bincount(i, weights=v, minlength=m)
+
+    s0 = total(wj)
+    s1 = np.stack([total(wj * d[:, 0]), total(wj * d[:, 1])], axis=1) / s0[:, None]
+    cov = np.empty((m, 2, 2))
+    cov[:, 0, 0] = total(wj * d[:, 0] ** 2) - s0 * s1[:, 0] ** 2
+    cov[:, 1, 1] = total(wj * d[:, 1] ** 2) - s0 * s1[:, 1] ** 2
+    cov[:, 0, 1] = cov[:, 1, 0] = total(wj * d[:, 0] * d[:, 1]) - s0 * s1[:, 0] * s1[:, 1]
+    out[idx] = np.linalg.eigh(cov)[1][:, :, 0]
     return out
 
 
@@ -207,14 +223,25 @@ class ContactRule:
         sim, e, p, s0 = self._state(controller)
         dmg = controller._damage
         now = self.open_set(dmg, sim)
-        mat, s = sim.material, controller.settings
-        radius = self.radius if self.radius is not None else 1.5 * s.delta
-        n = band_normals(sim.domain.centroids, controller._areas(), dmg, radius)
+        mat = sim.material
+        n = self.normals(controller)
         s_c = normal_component(effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=s0), n) \
             + (1.0 - mat.alpha) * p
         opens = dmg & ~now & (s_c >= 0.0)
         closes = now & (normal_component(e, n) < 0.0)
         return (now | opens) & ~closes
+
+    def normals(self, controller: Any) -> Array:
+        """:func:`band_normals` of the controller's damage, computed once per damage mask and
+        mesh: the contact iterations of one update re-read them with the damage unchanged."""
+        dom, dmg = controller.simulation.domain, controller._damage
+        cached = getattr(controller, "_contact_normals", None)
+        if cached is not None and cached[0] is dom and np.array_equal(cached[1], dmg):
+            return cached[2]
+        radius = self.radius if self.radius is not None else 1.5 * controller.settings.delta
+        n = band_normals(dom.centroids, controller._areas(), dmg, radius)
+        controller._contact_normals = (dom, dmg.copy(), n)
+        return n
 
     def stays_closed(self, controller: Any, strain: Array, p_cell: Array) -> NDArray[np.bool_]:
         """Intact cells where a new crack would be closed: λ_max(Ce + σ0) + (1 − α_m)p < 0."""

@@ -29,7 +29,7 @@ from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams
 from coupler.schedule import WellSchedule
 from topology import QuasiStaticSimulation, TopologyController, TopologySettings, fault_mask
-from topology.contact import ContactRule, effective_stress, max_principal, normal_component
+from topology.contact import ContactRule, band_normals, effective_stress, max_principal, normal_component
 from topology.griffith import crack_domain
 
 A, DELTA, E, NU, GC = 0.4, 0.05, 10e9, 1.0 / 3.0, 100.0
@@ -243,6 +243,41 @@ def test_stress_helpers_match_hand_values():
 
 @pytest.mark.parametrize(("kw", "match"), [({"radius": 0.0}, "radius = 0.0"),
                                            ({"max_iterations": 0}, "max_iterations = 0")])
+def _band_normal_of_neighbourhood(q: np.ndarray, qw: np.ndarray) -> np.ndarray:
+    """Smallest-eigenvalue eigenvector of the weighted covariance, straight from its definition."""
+    m = (qw[:, None] * q).sum(axis=0) / qw.sum()
+    cov = sum(w * np.outer(x - m, x - m) for x, w in zip(q, qw, strict=True))
+    return np.linalg.eigh(cov)[1][:, 0]
+
+
+def test_band_normals_equal_the_covariance_of_each_neighbourhood():
+    # a noisy band along (2, 1) far from the origin (the offsets keep the vectorised form
+    # free of cancellation there) plus scattered cells, radius a few spacings
+    rng = np.random.default_rng(7)
+    x = rng.uniform(0.0, 2.0, 400)
+    band = np.stack([1e3 + x, 2e3 + 0.5 * x + rng.normal(0.0, 0.01, x.size)], axis=1)
+    cloud = np.vstack([band, rng.uniform([1e3, 2e3], [1e3 + 2.0, 2e3 + 1.0], (200, 2))])
+    areas = rng.uniform(0.5, 1.5, len(cloud))
+    damage = rng.random(len(cloud)) < 0.8
+    r = 0.08
+    n = band_normals(cloud, areas, damage, r)
+    assert np.all(n[~damage] == 0.0)
+    idx = np.flatnonzero(damage)
+    checked = 0
+    for i in idx:
+        near = idx[np.linalg.norm(cloud[idx] - cloud[i], axis=1) <= r]
+        if near.size < 3:  # one or two cells: the normal is not defined by a covariance
+            continue
+        ref = _band_normal_of_neighbourhood(cloud[near], areas[near])
+        # unit vectors up to sign; 1e-9: rounding of 2×2 covariances of offsets ~1e-2 m
+        assert abs(abs(float(n[i] @ ref)) - 1.0) < 1e-9
+        checked += 1
+    assert checked > 300  # the band cells, not only the scattered ones
+    # inside the band the normal is ⊥ (2, 1) to within the band's noise
+    t = np.array([2.0, 1.0]) / np.sqrt(5.0)
+    assert np.median(np.abs(n[idx[idx < 400]] @ t)) < 0.2
+
+
 def test_contact_rule_rejects_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):
         ContactRule(**kw)
