@@ -25,13 +25,16 @@ __all__ = [
     "UPDATE_RESIDUAL_TOL",
     "CellwiseMatrix",
     "Factorization",
+    "FixedPattern",
     "cell_areas",
     "cell_average_operator",
     "cellwise_vector_operator",
+    "definite_blocks",
     "definite_low_rank",
     "factorization_counts",
     "matvec_add",
     "refactor",
+    "signed_low_rank",
 ]
 
 
@@ -251,6 +254,163 @@ def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None
     return c, sign
 
 
+def signed_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, *,
+                    rank_tol: float = _RANK_TOL, growth: float = 1e4) -> tuple[sp.csc_matrix, sp.csc_matrix] | None:
+    """``(P, N)`` with ``delta = P Pᵀ − N Nᵀ`` by a pivot-free LDLᵀ of the touched block in the
+    elimination ``order``; None where that breaks down.
+
+    The columns have the pattern of :func:`definite_low_rank`'s (no fill in the big factor);
+    positive pivots go to P, negative ones to N. Without pivoting an indefinite LDLᵀ can break
+    down (a zero pivot with a non-zero column) or grow (entries far above the block's own
+    scale, which the update and downdate would then cancel in round-off): both give None, and
+    the caller refactorises.
+
+    >>> d = sp.csc_matrix(np.array([[2.0, 1.0], [1.0, -1.0]]))
+    >>> p, q = signed_low_rank(d)
+    >>> bool(np.allclose((p @ p.T - q @ q.T).toarray(), d.toarray())), p.shape[1], q.shape[1]
+    (True, 1, 1)
+    """
+    d = sp.csr_matrix(delta)
+    n = d.shape[0]
+    rows = np.unique(d.nonzero()[0])
+    if order is not None:
+        rows = rows[np.argsort(np.asarray(order)[rows], kind="stable")]
+    block = d[rows][:, rows].toarray()
+    work = 0.5 * (block + block.T)
+    scale = float(np.abs(work).max(initial=0.0))
+    tol = rank_tol * scale
+    m = rows.size
+    cols = np.zeros((m, m))
+    signs = np.zeros(m)
+    for j in range(m):
+        dj = work[j, j]
+        if abs(dj) <= tol:
+            if np.abs(work[j + 1:, j]).max(initial=0.0) > np.sqrt(tol * scale):
+                return None  # breakdown: this order needs a 2×2 pivot
+            continue
+        col = work[j:, j] / np.sqrt(abs(dj))
+        if float(col @ col) > growth * scale * (j + 1):
+            return None
+        cols[j:, j] = col
+        signs[j] = np.sign(dj)
+        work[j:, j:] -= np.sign(dj) * np.outer(col, col)
+
+    def part(sign: float) -> sp.csc_matrix:
+        c = sp.csc_matrix(cols[:, signs == sign])
+        return sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, c.shape[1]))
+
+    return part(1.0), part(-1.0)
+
+
+def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, *,
+                    rank_tol: float = _RANK_TOL) -> tuple[sp.csc_matrix, sp.csc_matrix] | None:
+    """``(P, N)`` with ``delta = P Pᵀ − N Nᵀ``, block by connected block of the change; None if
+    a block has no stable pivot-free split.
+
+    Contact toggles soften the cells that open and stiffen the ones that close: the change is
+    indefinite as a whole, but each group of touching toggled cells usually switches one way.
+    Each block is split by :func:`definite_low_rank` in the factor's elimination ``order``, so
+    the columns create no fill. A block in which cells switch both ways (neighbours, one
+    opening and one closing) is indefinite; it is split by :func:`signed_low_rank`, and if that
+    breaks down the caller refactorises.
+
+    Examples
+    --------
+    >>> d = sp.csc_matrix(np.diag([2.0, -1.0, 0.0]))
+    >>> pos, neg = definite_blocks(d)
+    >>> bool(np.allclose((pos @ pos.T - neg @ neg.T).toarray(), d.toarray())), pos.shape[1], neg.shape[1]
+    (True, 1, 1)
+    >>> definite_blocks(sp.csc_matrix(np.array([[0.0, 2.0], [2.0, 0.0]]))) is None  # needs a 2×2 pivot
+    True
+    """
+    from scipy.sparse.csgraph import connected_components
+
+    d = sp.coo_matrix(delta)
+    n = d.shape[0]
+    _, label = connected_components(sp.csr_matrix(d), directed=False)
+    comp = label[d.row]
+    touched = np.unique(comp)
+    parts: dict[int, list[sp.csc_matrix]] = {1: [], -1: []}
+    for c in touched:
+        m = comp == c
+        block = sp.csr_matrix((d.data[m], (d.row[m], d.col[m])), shape=(n, n))
+        split = definite_low_rank(block, order, rank_tol=rank_tol)
+        if split is not None:
+            cols, sign = split
+            parts[sign].append(cols)
+            continue
+        signed = signed_low_rank(block, order, rank_tol=rank_tol)  # cells switching both ways
+        if signed is None:
+            return None
+        parts[1].append(signed[0])
+        parts[-1].append(signed[1])
+
+    def stack(cols: list[sp.csc_matrix]) -> sp.csc_matrix:
+        return sp.hstack(cols, format="csc") if cols else sp.csc_matrix((n, 0))
+
+    return stack(parts[1]), stack(parts[-1])
+
+
+class FixedPattern:
+    """A sparsity pattern kept for every matrix of one operator, explicit zeros included.
+
+    Sparse products and sums drop entries that cancel to zero, so the pattern of an assembled
+    matrix depends on its coefficients: where two cells of equal stiffness cancel an entry and
+    one of them is damaged, the entry appears. A refactorisation on a changed pattern repeats
+    the symbolic analysis (the ordering): 0.10 s against 0.036 s numeric-only for 2e4 unknowns
+    in the §6.2 contact iterations. Embedding every matrix in the structural pattern keeps the
+    analysis, and the pattern (hence the ordering and the rounding) depends on the mesh only.
+
+    >>> S = FixedPattern(sp.csc_matrix(np.ones((2, 2))))
+    >>> S.embed(sp.csc_matrix(np.diag([1.0, 2.0]))).nnz
+    4
+    """
+
+    def __init__(self, pattern: sp.spmatrix) -> None:
+        S = sp.csc_matrix(pattern, copy=True)
+        S.sum_duplicates()
+        S.sort_indices()
+        S.data = np.ones(S.nnz)
+        self.pattern = S
+        self._keys: NDArray[np.int64] | None = None
+
+    @classmethod
+    def structural(cls, left: sp.spmatrix, parts: list[sp.spmatrix], right: sp.spmatrix) -> FixedPattern:
+        """Pattern of ``left @ (Σ parts) @ right`` for all coefficients (absolute values: no cancellation)."""
+        def ones(a: sp.spmatrix) -> sp.csr_matrix:
+            a = sp.csr_matrix(a, copy=True)
+            a.data = np.ones(a.nnz)
+            return a
+
+        mid = ones(parts[0])
+        for a in parts[1:]:
+            mid = mid + ones(a)
+        return cls(ones(left) @ mid @ ones(right))
+
+    def _entry_keys(self, A: sp.csc_matrix) -> NDArray[np.int64]:
+        cols = np.repeat(np.arange(A.shape[1], dtype=np.int64), np.diff(A.indptr))
+        return cols * A.shape[0] + A.indices
+
+    def embed(self, A: sp.spmatrix) -> sp.csc_matrix:
+        """``A`` (pattern inside this one) as a CSC matrix with exactly this pattern."""
+        A = sp.csc_matrix(A)
+        A.sort_indices()
+        S = self.pattern
+        if A.shape != S.shape:
+            raise ValueError(f"FixedPattern: matrix of shape {A.shape}, pattern of shape {S.shape}")
+        if _same_pattern(A, S):
+            return A
+        if self._keys is None:
+            self._keys = self._entry_keys(S)
+        ka = self._entry_keys(A)
+        pos = np.searchsorted(self._keys, ka)
+        if np.any(pos >= self._keys.size) or np.any(self._keys[np.minimum(pos, self._keys.size - 1)] != ka):
+            raise ValueError("FixedPattern: the matrix has entries outside the structural pattern")
+        data = np.zeros(S.nnz)
+        data[pos] = A.data
+        return sp.csc_matrix((data, S.indices, S.indptr), shape=S.shape)
+
+
 class Factorization:
     """A direct factorisation reused for every right-hand side until the matrix changes.
 
@@ -307,8 +467,13 @@ class Factorization:
 
     def refreshed(self, A: sp.spmatrix, *, max_rank: int = 600) -> Factorization:
         """A factorisation of ``A``: this one, updated in place, when ``A`` differs from the
-        factorised matrix by a symmetric change touching ≤ ``max_rank`` rows and the backend can
-        update (CHOLMOD); otherwise a fresh one (numeric refactorisation when the pattern is the same)."""
+        factorised matrix by a symmetric change touching ≤ ``max_rank`` rows and at most a tenth
+        of them, and the backend can update (CHOLMOD); otherwise a fresh one (numeric
+        refactorisation when the pattern is the same).
+
+        An updated factor solves to rounding (its first solve is residual-checked), not bit
+        for bit like a fresh one; a change of a tenth of the rows or more is refactorised,
+        since the update would cost about as much."""
         A = sp.csc_matrix(A)
         if A.shape != self.shape or not self.updatable:
             return Factorization(A, spd=self.spd, backend=self._backend_request)
@@ -317,17 +482,20 @@ class Factorization:
         if delta.nnz == 0:
             self._A = A
             return self
-        if np.unique(delta.indices).size > max_rank:  # rank ≤ rows touched; skip the eigensolve
+        if np.unique(delta.indices).size > min(max_rank, self.shape[0] // 10):  # rank ≤ rows touched
             return self._refactorised(A)
         if self._order is None:  # pragma: no cover - optional dependency
             self._order = np.argsort(self._chol.P())
-        split = definite_low_rank(delta, self._order)
-        if split is None:  # an indefinite change (not a damage update): refactorise
+        blocks = definite_blocks(delta, self._order)
+        if blocks is None:  # a block switching both ways (not damage or contact): refactorise
             return self._refactorised(A)
-        c, sign = split
-        rank = c.shape[1]
-        if rank:  # pragma: no cover - optional dependency
-            self._chol.update_inplace(c, subtract=sign < 0)
+        pos, neg = blocks
+        rank = pos.shape[1] + neg.shape[1]
+        # stiffening first: the matrix stays positive definite after each of the two steps
+        if pos.shape[1]:  # pragma: no cover - optional dependency
+            self._chol.update_inplace(pos)
+        if neg.shape[1]:  # pragma: no cover - optional dependency
+            self._chol.update_inplace(neg, subtract=True)
         self._A = A
         self.n_updates += 1
         self.update_rank += rank

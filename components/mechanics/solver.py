@@ -35,6 +35,7 @@ from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
 from ..fem import (
     CellwiseMatrix,
     Factorization,
+    FixedPattern,
     cell_average_operator,
     cellwise_vector_operator,
     matvec_add,
@@ -176,6 +177,9 @@ class MechanicsSolver(ComponentBase):
         s0 = np.asarray(params.insitu_stress, dtype=float)
         self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
         self._build_constraints()
+        # every reduced stiffness on one pattern: refactorisations keep the symbolic analysis
+        self._Kpattern = FixedPattern.structural(self._Tt, [self._op_lam.pattern, self._op_mu.pattern,
+                                                            self._Dvol.T @ self._Dvol], self._T)
         self._f_traction = self._traction_vector()
         # σ̄ per exchange form: (div u operator, p operator) on the full dofs, and (D T, D u_D) for ũ
         self._stress_forms = {"cell": (self._Dvol, self._Pbar)}
@@ -345,7 +349,7 @@ class MechanicsSolver(ComponentBase):
         if self._factor is None or self._dirty:
             with self.timer("assembly"):
                 K = self._stiffness()
-                self._Kred = (self._Tt @ K @ self._T).tocsc()
+                self._Kred = self._Kpattern.embed(self._Tt @ K @ self._T)
                 self._K = K
             with self.timer("factorization"):
                 self._factor = refactor(self._factor, self._Kred, spd=True)  # low-rank update if it can

@@ -4,7 +4,10 @@
 (3 per damaged P1 cell inside intact rock, fewer where damaged cells share vertices);
 [TEST_2] a factorisation refreshed after damaging cells solves like a fresh factorisation of the
 new matrix (CHOLMOD: in-place update; SuperLU: a new factorisation);
-[TEST_3] a corrupted update is caught by the residual check and refactorised, not returned.
+[TEST_3] a corrupted update is caught by the residual check and refactorised, not returned;
+[TEST_4] contact toggles (cells of a band closing, ρ0 → 1, while tip cells open, ρ → ρ0, some of
+them neighbours) split block by block into an update and a downdate that reproduce the change,
+and the updated factor solves like a fresh one without refactorising.
 
 Reference for [TEST_2]: a fresh SuperLU factorisation (independent of CHOLMOD). The damaged
 matrices have ρ0 = 1e-5 in a band, i.e. condition numbers ~1e10; both solves reach residuals
@@ -18,7 +21,14 @@ import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from components.fem import UPDATE_RESIDUAL_TOL, Factorization, definite_low_rank, refactor
+from components.fem import (
+    UPDATE_RESIDUAL_TOL,
+    Factorization,
+    definite_blocks,
+    definite_low_rank,
+    refactor,
+    signed_low_rank,
+)
 from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams, MechanicsSolver, Roller, Traction
 from components.mesh import rectangle
@@ -119,6 +129,54 @@ def test_a_corrupted_update_is_refactorised():
     b = np.ones(K1.shape[0])
     x = f.solve(b)
     assert f.n_fallbacks == 1
+    assert np.linalg.norm(K1 @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)
+
+
+def _toggles(m: MechanicsSolver) -> tuple[np.ndarray, np.ndarray]:
+    """(ρ before, ρ after): the band's left third closes, 6 tip cells open, one of them next to
+    a closing cell (a block that switches both ways)."""
+    band = _band(m)
+    c = m.domain.centroids
+    before = np.where(band, RHO0, 1.0)
+    after = before.copy()
+    closing = band & (c[:, 0] < 0.4)
+    after[closing] = 1.0
+    after[_tip_cells(m, band, 6)] = RHO0
+    # an intact cell touching a closing one opens: the mixed block
+    t = m.domain.mesh.t
+    shares = np.isin(t, t[:, np.flatnonzero(closing)]).any(axis=0) & ~band
+    after[np.flatnonzero(shares)[0]] = RHO0
+    return before, after
+
+
+def test_contact_toggles_split_into_an_update_and_a_downdate():
+    m = _mechanics()
+    before, after = _toggles(m)
+    delta = _reduced_stiffness(m, after) - _reduced_stiffness(m, before)
+    pos, neg = definite_blocks(delta)
+    assert pos.shape[1] > 0  # cells stiffen (close) ...
+    assert neg.shape[1] > 0  # ... and soften (open)
+    err = abs(pos @ pos.T - neg @ neg.T - delta).max()
+    assert err <= 1e-12 * abs(delta).max()  # round-off of LDLᵀ on blocks of a few 6×6 elements
+    # a mixed 2-cell block alone is indefinite, yet splits without pivoting
+    d = sp.csc_matrix(np.array([[2.0, 1.0, 0.0], [1.0, -1.0, 0.5], [0.0, 0.5, 1.0]]))
+    assert definite_low_rank(d) is None
+    p, q = signed_low_rank(d)
+    assert abs(p @ p.T - q @ q.T - d).max() <= 1e-14
+
+
+@pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (CHOLMOD) not installed")
+def test_contact_toggles_update_the_factor_and_solve_like_a_fresh_one():
+    m = _mechanics()
+    before, after = _toggles(m)
+    K0, K1 = _reduced_stiffness(m, before), _reduced_stiffness(m, after)
+    f = Factorization(K0, backend="cholmod").refreshed(K1)
+    assert (f.n_factorizations, f.n_updates) == (1, 1)  # no refactorisation
+    b = np.random.default_rng(3).standard_normal(K1.shape[0])
+    x_ref = spla.splu(K1, permc_spec="MMD_AT_PLUS_A").solve(b)
+    x = f.solve(b)
+    assert f.n_fallbacks == 0
+    assert np.linalg.norm(x - x_ref) <= 1e-6 * np.linalg.norm(x_ref)  # κ·residual, as [TEST_2]
     assert np.linalg.norm(K1 @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)
 
 

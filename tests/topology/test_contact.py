@@ -241,8 +241,6 @@ def test_stress_helpers_match_hand_values():
     assert max_principal(sig)[0] == pytest.approx(np.linalg.eigvalsh(tensor)[-1], rel=1e-12)
 
 
-@pytest.mark.parametrize(("kw", "match"), [({"radius": 0.0}, "radius = 0.0"),
-                                           ({"max_iterations": 0}, "max_iterations = 0")])
 def _band_normal_of_neighbourhood(q: np.ndarray, qw: np.ndarray) -> np.ndarray:
     """Smallest-eigenvalue eigenvector of the weighted covariance, straight from its definition."""
     m = (qw[:, None] * q).sum(axis=0) / qw.sum()
@@ -278,6 +276,8 @@ def test_band_normals_equal_the_covariance_of_each_neighbourhood():
     assert np.median(np.abs(n[idx[idx < 400]] @ t)) < 0.2
 
 
+@pytest.mark.parametrize(("kw", "match"), [({"radius": 0.0}, "radius = 0.0"),
+                                           ({"max_iterations": 0}, "max_iterations = 0")])
 def test_contact_rule_rejects_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):
         ContactRule(**kw)
