@@ -29,6 +29,7 @@ __all__ = [
     "cell_areas",
     "cell_average_operator",
     "cellwise_vector_operator",
+    "congruent_cellwise",
     "definite_blocks",
     "definite_low_rank",
     "factorization_counts",
@@ -159,6 +160,52 @@ class CellwiseMatrix:
         return out
 
 
+def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], reduce: NDArray[np.int64],
+                       n_red: int) -> CellwiseMatrix:
+    """The cell-wise operator of ``Tᵀ (Σ_k Σ_T s_kT c_T A_kT) T`` for a selection-type ``T``.
+
+    ``parts`` are operators on one pattern with fixed per-cell scales ``s_k`` (material
+    constants); ``T`` maps reduced dof ``reduce[i]`` to full dof ``i`` with weight 1
+    (``reduce[i] = −1``: the dof is eliminated; several full dofs may share one reduced dof, a
+    rigid plate). Its data is one mat-vec of the cell coefficients ``c`` on a pattern fixed by
+    the mesh: no sparse products, and no entries dropped where they cancel, so the pattern, the
+    factor's ordering and its rounding do not depend on the damage.
+
+    >>> from skfem import MeshTri, Basis, ElementTriP1, BilinearForm
+    >>> from skfem.helpers import dot, grad
+    >>> basis = Basis(MeshTri(), ElementTriP1())
+    >>> op = CellwiseMatrix.from_form(BilinearForm(lambda u, v, w: dot(grad(u), grad(v))), basis)
+    >>> red = np.array([-1, 0, 1, 2])                       # dof 0 fixed
+    >>> T = sp.csr_matrix((np.ones(3), ([1, 2, 3], [0, 1, 2])), shape=(4, 3))
+    >>> c, s = np.array([2.0, 3.0]), np.array([1.0, 10.0])
+    >>> A = congruent_cellwise([(op, s), (op, s)], red, 3).matrix(c).toarray()
+    >>> bool(np.allclose(A, (T.T @ op.matrix(2 * s * c) @ T).toarray()))
+    True
+    """
+    P = parts[0][0].pattern
+    if any(not _same_pattern(o.pattern, P) for o, _ in parts[1:]):
+        raise ValueError("congruent_cellwise: the operators must share one pattern")
+    n = P.shape[0]
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(P.indptr))
+    ri, rj = reduce[rows], reduce[P.indices]
+    keep = np.flatnonzero((ri >= 0) & (rj >= 0))
+    inv, pattern = _entry_map(ri[keep], rj[keep], (n_red, n_red))
+    slot = np.full(P.nnz, -1, dtype=np.int64)
+    slot[keep] = inv
+    data, row, col = [], [], []
+    for op, scale in parts:
+        W = op.weights.tocoo()
+        s_ = slot[W.row]
+        m = s_ >= 0
+        data.append(W.data[m] * np.asarray(scale, dtype=float)[W.col[m]])
+        row.append(s_[m])
+        col.append(W.col[m])
+    weights = sp.csr_matrix((np.concatenate(data), (np.concatenate(row), np.concatenate(col))),
+                            shape=(pattern.nnz, parts[0][0].weights.shape[1]))
+    weights.sum_duplicates()
+    return CellwiseMatrix(pattern=pattern, weights=weights)
+
+
 def cellwise_vector_operator(form: LinearForm, basis: Basis, **kwargs) -> sp.csr_matrix:
     """Sparse (n_dofs × n_cells) matrix G with ``G @ c = assemble(Σ_T c_T ℓ_T)``."""
     idx, data, shape, _ = form._assemble(basis, **kwargs)
@@ -202,6 +249,52 @@ def _same_pattern(a: sp.csc_matrix, b: sp.csc_matrix) -> bool:
             and np.array_equal(a.indices, b.indices))
 
 
+def _pivot_free_ldl(block: NDArray[np.float64], rows: NDArray[np.int64], n: int, *, signed: bool,
+                    rank_tol: float, growth: float = 1e4) -> tuple[sp.csc_matrix, NDArray[np.float64]] | None:
+    """Columns C and pivot signs with ``block = C diag(signs) Cᵀ`` (rows already in elimination
+    order; C on the global ``rows`` of an n-row matrix), or None.
+
+    Pivots below ``rank_tol`` of the largest diagonal are the exact rank deficiency of element
+    stiffnesses (rigid modes) in round-off; their columns are dropped, so the rank is that of
+    the change (≤ 3 per P1 elasticity cell), not |S|. Not ``signed``: a negative pivot means
+    indefinite (None). A zero pivot with a non-zero column (breakdown) and, when ``signed``,
+    growth of a column far above the block's scale give None.
+    """
+    work = 0.5 * (block + block.T)
+    scale = float(np.abs(np.diag(work)).max(initial=0.0)) if not signed else float(np.abs(work).max(initial=0.0))
+    tol = rank_tol * scale
+    m = rows.size
+    cols = np.zeros((m, m))
+    signs = np.zeros(m)
+    for j in range(m):
+        dj = work[j, j]
+        if not signed and dj < -tol:
+            return None  # indefinite
+        if abs(dj) <= tol:
+            if np.abs(work[j + 1:, j]).max(initial=0.0) > np.sqrt(tol * scale):
+                return None  # a zero pivot with a non-zero column
+            continue
+        col = work[j:, j] / np.sqrt(abs(dj))
+        if signed and float(col @ col) > growth * scale * (j + 1):
+            return None
+        cols[j:, j] = col
+        signs[j] = np.sign(dj)
+        work[j:, j:] -= signs[j] * np.outer(col, col)
+    keep = np.flatnonzero(signs != 0.0)
+    c = sp.csc_matrix(cols[:, keep])
+    return sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, keep.size)), signs[keep]
+
+
+def _touched_block(delta: sp.spmatrix,
+                   order: NDArray[np.int64] | None) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The dense block of ``delta`` on the rows it touches, in elimination ``order``, and those rows."""
+    d = sp.csr_matrix(delta)
+    rows = np.unique(d.nonzero()[0])
+    if order is not None:
+        rows = rows[np.argsort(np.asarray(order)[rows], kind="stable")]
+    return d[rows][:, rows].toarray(), rows
+
+
 def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, *,
                       rank_tol: float = _RANK_TOL) -> tuple[sp.csc_matrix, int] | None:
     """``(C, sign)`` with ``delta = sign·C Cᵀ`` for a semidefinite sparse change; None if indefinite.
@@ -222,36 +315,13 @@ def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None
     >>> bool(np.allclose(sign * (c @ c.T).toarray(), d.toarray())), sign, c.shape[1]
     (True, -1, 2)
     """
-    d = sp.csr_matrix(delta)
-    n = d.shape[0]
-    rows = np.unique(d.nonzero()[0])
+    n = delta.shape[0]
+    block, rows = _touched_block(delta, order)
     if rows.size == 0:
         return sp.csc_matrix((n, 0)), 1
-    if order is not None:
-        rows = rows[np.argsort(np.asarray(order)[rows], kind="stable")]
-    block = d[rows][:, rows].toarray()
-    diag = np.diag(block)
-    sign = -1 if diag.sum() < 0 else 1
-    work = sign * 0.5 * (block + block.T)
-    scale = float(np.abs(np.diag(work)).max())
-    tol = rank_tol * scale
-    m = rows.size
-    cols = np.zeros((m, m))
-    for j in range(m):
-        dj = work[j, j]
-        if dj < -tol:
-            return None  # indefinite
-        if dj <= tol:
-            if np.abs(work[j + 1:, j]).max(initial=0.0) > np.sqrt(tol * scale):
-                return None  # a zero pivot with a non-zero column: not semidefinite
-            continue
-        col = work[j:, j] / np.sqrt(dj)
-        cols[j:, j] = col
-        work[j:, j:] -= np.outer(col, col)
-    keep = np.flatnonzero(np.any(cols != 0.0, axis=0))
-    c = sp.csc_matrix(cols[:, keep])
-    c = sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, keep.size))
-    return c, sign
+    sign = -1 if np.diag(block).sum() < 0 else 1
+    out = _pivot_free_ldl(sign * block, rows, n, signed=False, rank_tol=rank_tol)
+    return None if out is None else (out[0], sign)
 
 
 def signed_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, *,
@@ -270,36 +340,16 @@ def signed_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
     >>> bool(np.allclose((p @ p.T - q @ q.T).toarray(), d.toarray())), p.shape[1], q.shape[1]
     (True, 1, 1)
     """
-    d = sp.csr_matrix(delta)
-    n = d.shape[0]
-    rows = np.unique(d.nonzero()[0])
-    if order is not None:
-        rows = rows[np.argsort(np.asarray(order)[rows], kind="stable")]
-    block = d[rows][:, rows].toarray()
-    work = 0.5 * (block + block.T)
-    scale = float(np.abs(work).max(initial=0.0))
-    tol = rank_tol * scale
-    m = rows.size
-    cols = np.zeros((m, m))
-    signs = np.zeros(m)
-    for j in range(m):
-        dj = work[j, j]
-        if abs(dj) <= tol:
-            if np.abs(work[j + 1:, j]).max(initial=0.0) > np.sqrt(tol * scale):
-                return None  # breakdown: this order needs a 2×2 pivot
-            continue
-        col = work[j:, j] / np.sqrt(abs(dj))
-        if float(col @ col) > growth * scale * (j + 1):
-            return None
-        cols[j:, j] = col
-        signs[j] = np.sign(dj)
-        work[j:, j:] -= np.sign(dj) * np.outer(col, col)
+    block, rows = _touched_block(delta, order)
+    return _signed_split(block, rows, delta.shape[0], rank_tol=rank_tol, growth=growth)
 
-    def part(sign: float) -> sp.csc_matrix:
-        c = sp.csc_matrix(cols[:, signs == sign])
-        return sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, c.shape[1]))
 
-    return part(1.0), part(-1.0)
+def _signed_split(block, rows, n, *, rank_tol, growth=1e4) -> tuple[sp.csc_matrix, sp.csc_matrix] | None:
+    out = _pivot_free_ldl(block, rows, n, signed=True, rank_tol=rank_tol, growth=growth)
+    if out is None:
+        return None
+    c, signs = out
+    return c[:, np.flatnonzero(signs > 0)], c[:, np.flatnonzero(signs < 0)]
 
 
 def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, *,
@@ -309,10 +359,11 @@ def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
 
     Contact toggles soften the cells that open and stiffen the ones that close: the change is
     indefinite as a whole, but each group of touching toggled cells usually switches one way.
-    Each block is split by :func:`definite_low_rank` in the factor's elimination ``order``, so
-    the columns create no fill. A block in which cells switch both ways (neighbours, one
-    opening and one closing) is indefinite; it is split by :func:`signed_low_rank`, and if that
-    breaks down the caller refactorises.
+    Each block is split by a pivot-free LDLᵀ in the factor's elimination ``order``
+    (:func:`definite_low_rank`), so the columns create no fill. A block in which cells switch
+    both ways (neighbours, one opening and one closing) is indefinite; it is split by
+    :func:`signed_low_rank`, and if that breaks down the caller refactorises. Works on the
+    touched rows only: its cost does not grow with the matrix.
 
     Examples
     --------
@@ -327,28 +378,46 @@ def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
 
     d = sp.coo_matrix(delta)
     n = d.shape[0]
-    _, label = connected_components(sp.csr_matrix(d), directed=False)
-    comp = label[d.row]
-    touched = np.unique(comp)
+    keep = d.data != 0.0
+    u, inv = np.unique(np.concatenate([d.row[keep], d.col[keep]]), return_inverse=True)
+    k = int(np.count_nonzero(keep))
+    small = sp.csr_matrix((d.data[keep], (inv[:k], inv[k:])), shape=(u.size, u.size))
+    _, label = connected_components(small, directed=False)
+    pos_order = None if order is None else np.asarray(order)[u]
     parts: dict[int, list[sp.csc_matrix]] = {1: [], -1: []}
-    for c in touched:
-        m = comp == c
-        block = sp.csr_matrix((d.data[m], (d.row[m], d.col[m])), shape=(n, n))
-        split = definite_low_rank(block, order, rank_tol=rank_tol)
-        if split is not None:
-            cols, sign = split
-            parts[sign].append(cols)
+    for c in range(label.max(initial=-1) + 1):
+        idx = np.flatnonzero(label == c)
+        if pos_order is not None:
+            idx = idx[np.argsort(pos_order[idx], kind="stable")]
+        block, rows = small[idx][:, idx].toarray(), u[idx]
+        sign = -1 if np.diag(block).sum() < 0 else 1
+        one = _pivot_free_ldl(sign * block, rows, n, signed=False, rank_tol=rank_tol)
+        if one is not None:
+            parts[sign].append(one[0])
             continue
-        signed = signed_low_rank(block, order, rank_tol=rank_tol)  # cells switching both ways
-        if signed is None:
+        two = _signed_split(block, rows, n, rank_tol=rank_tol)  # cells switching both ways
+        if two is None:
             return None
-        parts[1].append(signed[0])
-        parts[-1].append(signed[1])
+        parts[1].append(two[0])
+        parts[-1].append(two[1])
 
     def stack(cols: list[sp.csc_matrix]) -> sp.csc_matrix:
         return sp.hstack(cols, format="csc") if cols else sp.csc_matrix((n, 0))
 
     return stack(parts[1]), stack(parts[-1])
+
+
+def _change(old: sp.csc_matrix, new: sp.csc_matrix) -> sp.coo_matrix:
+    """``new − old`` as COO with its non-zero entries only; on one pattern (the mechanics' fixed
+    one) a difference of the data vectors, without a sparse subtraction over the whole matrix."""
+    if _same_pattern(old, new):
+        dd = new.data - old.data
+        nz = np.flatnonzero(dd)
+        cols = np.searchsorted(new.indptr, nz, side="right") - 1
+        return sp.coo_matrix((dd[nz], (new.indices[nz], cols)), shape=new.shape)
+    d = (new - old).tocoo()
+    d.eliminate_zeros()
+    return d
 
 
 class FixedPattern:
@@ -477,12 +546,11 @@ class Factorization:
         A = sp.csc_matrix(A)
         if A.shape != self.shape or not self.updatable:
             return Factorization(A, spd=self.spd, backend=self._backend_request)
-        delta = (A - self._A).tocsc()
-        delta.eliminate_zeros()
+        delta = _change(self._A, A)
         if delta.nnz == 0:
             self._A = A
             return self
-        if np.unique(delta.indices).size > min(max_rank, self.shape[0] // 10):  # rank ≤ rows touched
+        if np.unique(delta.row).size > min(max_rank, self.shape[0] // 10):  # rank ≤ rows touched
             return self._refactorised(A)
         if self._order is None:  # pragma: no cover - optional dependency
             self._order = np.argsort(self._chol.P())

@@ -38,6 +38,7 @@ from ..fem import (
     FixedPattern,
     cell_average_operator,
     cellwise_vector_operator,
+    congruent_cellwise,
     matvec_add,
     refactor,
 )
@@ -177,9 +178,12 @@ class MechanicsSolver(ComponentBase):
         s0 = np.asarray(params.insitu_stress, dtype=float)
         self._s0 = np.broadcast_to(s0, (domain.n_cells, 4)).copy()
         self._build_constraints()
-        # every reduced stiffness on one pattern: refactorisations keep the symbolic analysis
-        self._Kpattern = FixedPattern.structural(self._Tt, [self._op_lam.pattern, self._op_mu.pattern,
-                                                            self._Dvol.T @ self._Dvol], self._T)
+        # the reduced stiffness TᵀKT as one cell-wise operator of ρ on a pattern fixed by the
+        # mesh: a damage or contact change is one mat-vec, and refactorisations keep the analysis
+        self._op_Kred = congruent_cellwise([(self._op_lam, material.lam * np.ones(domain.n_cells)),
+                                            (self._op_mu, material.mu * np.ones(domain.n_cells))],
+                                           self._reduce, self._T.shape[1])
+        self._Kpattern = FixedPattern(self._op_Kred.pattern)
         self._f_traction = self._traction_vector()
         # σ̄ per exchange form: (div u operator, p operator) on the full dofs, and (D T, D u_D) for ũ
         self._stress_forms = {"cell": (self._Dvol, self._Pbar)}
@@ -276,6 +280,8 @@ class MechanicsSolver(ComponentBase):
             [np.arange(free.size)] + [np.full(d.size, free.size + i) for i, d in enumerate(self._plate_dofs)]
         )
         self._T = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(self.ndof, n_red))
+        self._reduce = np.full(self.ndof, -1, dtype=np.int64)  # reduced dof of each full dof (T's column)
+        self._reduce[rows] = cols
         self._Tt = self._T.T.tocsr()
         self._u_D = u_D
         self._n_free = free.size
@@ -304,6 +310,22 @@ class MechanicsSolver(ComponentBase):
         if np.any(Lm > 0):
             K = K + self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol
         return K.tocsr()
+
+    def _full_stiffness(self) -> sp.csr_matrix:
+        """K at the current inputs, assembled once per factorisation and only if needed."""
+        if getattr(self, "_K", None) is None:
+            self._K = self._stiffness()
+        return self._K
+
+    def _reduced_stiffness(self) -> sp.csc_matrix:
+        """TᵀKT on the fixed pattern (symmetric, so the CSR arrays are also its CSC arrays)."""
+        Kr = self._op_Kred.matrix(self._inputs["stiffness_factor"])
+        Lm = self._inputs["undrained_stabilisation"]
+        if np.any(Lm > 0):
+            Kr = self._Kpattern.embed(Kr + self._Tt @ (self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol)
+                                      @ self._T)
+            return Kr
+        return sp.csc_matrix((Kr.data, Kr.indices, Kr.indptr), shape=Kr.shape)
 
     def _coupling(self) -> sp.csr_matrix:
         return self._op_B.matrix(self._inputs["biot_alpha"])
@@ -348,9 +370,8 @@ class MechanicsSolver(ComponentBase):
     def _ensure_factor(self) -> None:
         if self._factor is None or self._dirty:
             with self.timer("assembly"):
-                K = self._stiffness()
-                self._Kred = self._Kpattern.embed(self._Tt @ K @ self._T)
-                self._K = K
+                self._Kred = self._reduced_stiffness()
+                self._K = None  # the full stiffness, assembled when asked for (:meth:`_full_stiffness`)
             with self.timer("factorization"):
                 self._factor = refactor(self._factor, self._Kred, spd=True)  # low-rank update if it can
             self.n_factorizations += 1
@@ -363,7 +384,10 @@ class MechanicsSolver(ComponentBase):
             "prestress_factor"))
         if key != getattr(self, "_rhs_key", None):
             self._TtB = (self._Tt @ self._coupling()).tocsr()
-            self._rhs0 = self._Tt @ (self._external_load() - self._K @ self._u_D) + self._plate_rhs()
+            f = self._external_load()
+            if np.any(self._u_D != 0.0):
+                f = f - self._full_stiffness() @ self._u_D
+            self._rhs0 = self._Tt @ f + self._plate_rhs()
             self._rhs_key = key
 
     def _solve(self) -> None:
