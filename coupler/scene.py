@@ -955,13 +955,15 @@ class TopologyRefinement:
     """Crack-tip refinement by the topology controller (conforming red-green-blue).
 
     When a cell coarser than ``size`` lies within ``trigger`` of a cell about to be nucleated,
-    cells within ``radius`` are refined until their longest edge is ≤ ``size``. Defaults
-    (None) are the controller's: size δ/4, radius 4d, trigger 1.5d.
+    cells within ``radius`` of those cells and of a straight track of length ``ahead`` ahead of
+    each tip are refined until their longest edge is ≤ ``size``. Defaults (None) are the
+    controller's: size δ/4, radius 2.5d, ahead 10d, trigger 1.5d.
     """
 
     enabled: bool = param(Boolean(), False)
     size: float | None = param(Quantity("m", gt=0), None, "target longest edge near the tip [m]")
     radius: float | None = param(Quantity("m", gt=0), None, "refinement radius [m]")
+    ahead: float | None = param(Quantity("m", gt=0), None, "length of the refined track ahead of each tip [m]")
     trigger: float | None = param(Quantity("m", gt=0), None, "refine when coarse cells lie this close [m]")
     max_cells: int = param(Integer(ge=1), 2_000_000, "never refine beyond this many cells")
 

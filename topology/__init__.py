@@ -112,6 +112,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
     refinement = RefinementSettings(
         enabled=bool(_get(ref, "enabled", False)) if ref is not None else False,
         size=_first(ref, ("size",)), radius=_first(ref, ("radius",)), trigger=_first(ref, ("trigger",)),
+        ahead=_first(ref, ("ahead",)),
         max_cells=int(_get(ref, "max_cells", 2_000_000)) if ref is not None else 2_000_000)
     kw: dict[str, Any] = {
         "fracture_energy": float(_get(topo, "fracture_energy")),

@@ -39,3 +39,15 @@ def test_pressurized_crack_scene_reports_griffith_pressure(tmp_path, overrides, 
 def test_topology_scenes_validate(name):
     scene = load_scene(SCENE.parent / f"{name}.toml")
     assert scene.topology.enabled
+
+
+def test_refinement_keys_reach_the_controller_and_bad_values_are_refused():
+    import topology
+    from coupler.scene import SceneError
+
+    scene = load_scene(SCENE.parent / "insitu_uniaxial.toml", ["topology.refinement.ahead=0.5 m",
+                                                                "topology.refinement.radius=0.1 m"])
+    r = topology.settings_from_scene(scene).refinement
+    assert (r.ahead, r.radius) == (0.5, 0.1)
+    with pytest.raises(SceneError, match=r"topology\.refinement\.ahead.*> 0"):
+        load_scene(SCENE.parent / "insitu_uniaxial.toml", ["topology.refinement.ahead=-1"])
