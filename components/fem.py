@@ -161,7 +161,8 @@ class CellwiseMatrix:
 
 
 def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], reduce: NDArray[np.int64],
-                       n_red: int) -> CellwiseMatrix:
+                       n_red: int, *, col_reduce: NDArray[np.int64] | None = None,
+                       n_red_cols: int | None = None) -> CellwiseMatrix:
     """The cell-wise operator of ``Tᵀ (Σ_k Σ_T s_kT c_T A_kT) T`` for a selection-type ``T``.
 
     ``parts`` are operators on one pattern with fixed per-cell scales ``s_k`` (material
@@ -169,7 +170,9 @@ def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], 
     (``reduce[i] = −1``: the dof is eliminated; several full dofs may share one reduced dof, a
     rigid plate). Its data is one mat-vec of the cell coefficients ``c`` on a pattern fixed by
     the mesh: no sparse products, and no entries dropped where they cancel, so the pattern, the
-    factor's ordering and its rounding do not depend on the damage.
+    factor's ordering and its rounding do not depend on the damage. ``col_reduce`` and
+    ``n_red_cols`` reduce the columns by another selection (default: the rows'), e.g. the
+    identity for ``Tᵀ B`` of a rectangular coupling operator.
 
     >>> from skfem import MeshTri, Basis, ElementTriP1, BilinearForm
     >>> from skfem.helpers import dot, grad
@@ -187,9 +190,10 @@ def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], 
         raise ValueError("congruent_cellwise: the operators must share one pattern")
     n = P.shape[0]
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(P.indptr))
-    ri, rj = reduce[rows], reduce[P.indices]
+    cr = reduce if col_reduce is None else np.asarray(col_reduce, dtype=np.int64)
+    ri, rj = reduce[rows], cr[P.indices]
     keep = np.flatnonzero((ri >= 0) & (rj >= 0))
-    inv, pattern = _entry_map(ri[keep], rj[keep], (n_red, n_red))
+    inv, pattern = _entry_map(ri[keep], rj[keep], (n_red, n_red if n_red_cols is None else n_red_cols))
     slot = np.full(P.nnz, -1, dtype=np.int64)
     slot[keep] = inv
     data, row, col = [], [], []

@@ -184,6 +184,9 @@ class MechanicsSolver(ComponentBase):
                                             (self._op_mu, material.mu * np.ones(domain.n_cells))],
                                            self._reduce, self._T.shape[1])
         self._Kpattern = FixedPattern(self._op_Kred.pattern)
+        n_p = self._op_B.pattern.shape[1]
+        self._op_TtB = congruent_cellwise([(self._op_B, np.ones(domain.n_cells))], self._reduce, self._T.shape[1],
+                                          col_reduce=np.arange(n_p), n_red_cols=n_p)
         self._f_traction = self._traction_vector()
         # σ̄ per exchange form: (div u operator, p operator) on the full dofs, and (D T, D u_D) for ũ
         self._stress_forms = {"cell": (self._Dvol, self._Pbar)}
@@ -383,7 +386,10 @@ class MechanicsSolver(ComponentBase):
             "biot_alpha", "stiffness_factor", "undrained_stabilisation", "volumetric_strain_iterate",
             "prestress_factor"))
         if key != getattr(self, "_rhs_key", None):
-            self._TtB = (self._Tt @ self._coupling()).tocsr()
+            alpha_key = self._versions("biot_alpha")
+            if alpha_key != getattr(self, "_TtB_key", None):  # TᵀB: one mat-vec of α per change
+                self._TtB = self._op_TtB.matrix(self._inputs["biot_alpha"])
+                self._TtB_key = alpha_key
             f = self._external_load()
             if np.any(self._u_D != 0.0):
                 f = f - self._full_stiffness() @ self._u_D
