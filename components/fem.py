@@ -193,7 +193,11 @@ def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], 
     cr = reduce if col_reduce is None else np.asarray(col_reduce, dtype=np.int64)
     ri, rj = reduce[rows], cr[P.indices]
     keep = np.flatnonzero((ri >= 0) & (rj >= 0))
-    inv, pattern = _entry_map(ri[keep], rj[keep], (n_red, n_red if n_red_cols is None else n_red_cols))
+    shape = (n_red, n_red if n_red_cols is None else n_red_cols)
+    fast = _selected_rows(parts, keep, ri, rj, shape)
+    if fast is not None:
+        return fast
+    inv, pattern = _entry_map(ri[keep], rj[keep], shape)
     slot = np.full(P.nnz, -1, dtype=np.int64)
     slot[keep] = inv
     data, row, col = [], [], []
@@ -207,6 +211,34 @@ def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], 
     weights = sp.csr_matrix((np.concatenate(data), (np.concatenate(row), np.concatenate(col))),
                             shape=(pattern.nnz, parts[0][0].weights.shape[1]))
     weights.sum_duplicates()
+    return CellwiseMatrix(pattern=pattern, weights=weights)
+
+
+def _selected_rows(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], keep: NDArray[np.int64],
+                   ri: NDArray[np.int64], rj: NDArray[np.int64], shape: tuple[int, int]) -> CellwiseMatrix | None:
+    """:func:`congruent_cellwise` when T only drops dofs and keeps their order (no plate): the
+    kept entries are already in CSR order, so the weights are a row selection; None otherwise.
+
+    This is the rebuild path after every crack-tip refinement: at 1.5e5 cells the general
+    path (a COO round trip of the 5e6 weights per part) cost about as much as the assembly.
+    """
+    first = parts[0][0].weights
+    same = all(o.weights.nnz == first.nnz and np.array_equal(o.weights.indptr, first.indptr)
+               and np.array_equal(o.weights.indices, first.indices) for o, _ in parts[1:])
+    rows_red, cols_red = ri[keep], rj[keep]
+    row_start = np.r_[True, rows_red[1:] != rows_red[:-1]]
+    in_order = (np.all(np.diff(rows_red) >= 0)
+                and np.all(np.diff(cols_red)[~row_start[1:]] > 0))  # rows ascending, columns within a row
+    if not (same and in_order):
+        return None
+    data = np.zeros(first.nnz)
+    for op, scale in parts:  # one pattern: combine on the data vectors
+        data += op.weights.data * np.asarray(scale, dtype=float)[first.indices]
+    combined = sp.csr_matrix((data, first.indices, first.indptr), shape=first.shape)
+    weights = combined[keep]
+    counts = np.bincount(rows_red, minlength=shape[0])
+    indptr = np.concatenate([[0], np.cumsum(counts)])
+    pattern = sp.csr_matrix((np.ones(keep.size), cols_red, indptr), shape=shape)
     return CellwiseMatrix(pattern=pattern, weights=weights)
 
 

@@ -180,6 +180,28 @@ def test_contact_toggles_update_the_factor_and_solve_like_a_fresh_one():
     assert np.linalg.norm(K1 @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)
 
 
+@pytest.mark.parametrize("plate", [False, True], ids=["dofs dropped (row selection)", "rigid plate (merged dofs)"])
+def test_reduced_stiffness_operator_equals_the_congruence(plate):
+    from components.mechanics import RigidPlate
+
+    d = rectangle(1.0, 1.0, 0.1)
+    mat = PoroMaterial.uniform(d.n_cells, E=1e10, nu=0.25, alpha=0.8, biot_modulus=3.7e10,
+                               permeability=1e-15, viscosity=1e-3)
+    top = RigidPlate(boundary="top", force=-1e6) if plate else Traction(boundary="top", traction=(0.0, -1e6))
+    m = MechanicsSolver(d, mat, MechanicsParams(boundary_conditions=(Fixed(boundary="bottom"),
+                                                                     Roller(boundary="left"), top)))
+    rho = np.random.default_rng(5).uniform(1e-5, 1.0, d.n_cells)
+    alpha = np.random.default_rng(6).uniform(0.1, 1.0, d.n_cells)
+    m.set("stiffness_factor", rho)
+    m.set("biot_alpha", alpha)
+    sysm = m.system()
+    ref_K = (m._Tt @ sysm.K @ m._T).toarray()
+    ref_B = (m._Tt @ sysm.B).toarray()
+    # both sides sum the same element entries, in another order: 1e-12 of the largest entry
+    assert np.abs(m._reduced_stiffness().toarray() - ref_K).max() <= 1e-12 * np.abs(ref_K).max()
+    assert np.abs(m._op_TtB.matrix(alpha).toarray() - ref_B).max() <= 1e-12 * np.abs(ref_B).max()
+
+
 def test_bad_backend_is_rejected():
     with pytest.raises(ValueError, match="backend"):
         Factorization(sp.eye(2, format="csc"), backend="mumps")
