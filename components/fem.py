@@ -263,7 +263,8 @@ _RANK_TOL: float = 1e-13
 
 #: process-wide tally of factorisations, low-rank updates and fallbacks (benchmark diagnostics,
 #: read with :func:`factorization_counts`; components keep their own counters for logic)
-_COUNTS: dict[str, int] = {"factorizations": 0, "updates": 0, "fallbacks": 0}
+_COUNTS: dict[str, int] = {"factorizations": 0, "updates": 0, "fallbacks": 0,
+                           "refactor_large_change": 0, "refactor_no_split": 0}
 
 
 def factorization_counts() -> dict[str, int]:
@@ -587,11 +588,13 @@ class Factorization:
             self._A = A
             return self
         if np.unique(delta.row).size > min(max_rank, self.shape[0] // 10):  # rank ≤ rows touched
+            _COUNTS["refactor_large_change"] += 1
             return self._refactorised(A)
         if self._order is None:  # pragma: no cover - optional dependency
             self._order = np.argsort(self._chol.P())
         blocks = definite_blocks(delta, self._order)
         if blocks is None:  # a block switching both ways (not damage or contact): refactorise
+            _COUNTS["refactor_no_split"] += 1
             return self._refactorised(A)
         pos, neg = blocks
         rank = pos.shape[1] + neg.shape[1]
