@@ -115,16 +115,22 @@ class CellwiseMatrix:
         cls, form: BilinearForm, ubasis: Basis, vbasis: Basis | None = None, **kwargs
     ) -> CellwiseMatrix:
         """Assemble ``form`` element by element and record which cell feeds which entry."""
+        from .p1_assembly import form_entry_layout
+
         vb = ubasis if vbasis is None else vbasis
         idx, data, shape, _ = form._assemble(ubasis, vb, **kwargs)
-        cell = np.arange(data.size) % ubasis.nelems
+        nt = ubasis.nelems
         # every form on the same pair of bases has the same (row, col) triplets: map them once
         cache = _PATTERNS.setdefault(ubasis, {})
         hit = cache.get(id(vb))
         if hit is None or not (np.array_equal(hit[0], idx[0]) and np.array_equal(hit[1], idx[1])):
-            hit = (idx[0], idx[1], _entry_map(idx[0], idx[1], shape))
+            p1 = form_entry_layout(ubasis, vb, idx)  # P1: slots from the vertex adjacency, no sort
+            hit = (idx[0], idx[1], p1 if p1 is not None else _entry_map(idx[0], idx[1], shape), p1 is not None)
             cache[id(vb)] = hit
-        return cls._from_map(hit[2], data, cell, shape, ubasis.nelems)
+        if hit[3]:
+            layout, pattern = hit[2]
+            return cls(pattern=pattern, weights=layout.weights(data.reshape(-1, nt).T))
+        return cls._from_map(hit[2], data, np.arange(data.size) % nt, shape, nt)
 
     @classmethod
     def from_coo(cls, rows, cols, data, cell, shape, n_cells: int) -> CellwiseMatrix:
@@ -141,16 +147,11 @@ class CellwiseMatrix:
 
     @classmethod
     def cell_mean_mass(cls, mesh) -> CellwiseMatrix:
-        """``Σ_T c_T |T| p̄_T q̄_T``: the mass matrix of cell means (entries c|T|/9)."""
-        t = mesh.t
-        nt = t.shape[1]
-        a = cell_areas(mesh)
-        rows = np.concatenate([t[i] for i in range(3) for _ in range(3)])
-        cols = np.concatenate([t[j] for _ in range(3) for j in range(3)])
-        data = np.tile(a / 9.0, 9)
-        cell = np.tile(np.arange(nt), 9)
-        n = mesh.p.shape[1]
-        return cls.from_coo(rows, cols, data, cell, (n, n), nt)
+        """``Σ_T c_T |T| p̄_T q̄_T``: the mass matrix of cell means (entries c|T|/9), on the P1
+        pattern of the vertex adjacency (:func:`components.p1_assembly.cell_mean_mass_operator`)."""
+        from .p1_assembly import cell_mean_mass_operator
+
+        return cell_mean_mass_operator(mesh)
 
     def matrix(self, coeff: NDArray[np.float64]) -> sp.csr_matrix:
         """Return ``Σ_T coeff_T A_T`` as CSR (a fresh matrix sharing the index arrays)."""

@@ -40,6 +40,7 @@ coarse cell, larger than πd²/4). This limitation is documented in docs/topolog
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from skfem import MeshTri
 
+from components.edges import mesh_edges, with_edges
 from components.materials import PoroMaterial
 from components.mesh import Domain
 
@@ -58,6 +60,7 @@ __all__ = [
     "rebuild_simulation",
     "refine_around",
     "refine_mesh_near",
+    "refined_cells",
     "transfer_domain",
 ]
 
@@ -98,12 +101,45 @@ def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float
         return mesh
     tree = cKDTree(pts)
     for _ in range(max_passes):
-        dist, _ = tree.query(_centroids(mesh), k=1, distance_upper_bound=2.0 * radius)  # inf beyond
-        marked = (dist <= radius) & (_h(mesh) > size * (1 + 1e-9))
-        if not marked.any() or mesh.t.shape[1] >= max_cells:
+        coarse = np.flatnonzero(_h(mesh) > size * (1 + 1e-9))  # only these can be marked
+        centroids = mesh.p[:, mesh.t[:, coarse]].mean(axis=1).T
+        dist, _ = tree.query(centroids, k=1, distance_upper_bound=2.0 * radius)  # inf beyond
+        marked = coarse[dist <= radius]
+        if marked.size == 0 or mesh.t.shape[1] >= max_cells:
             break
-        mesh = mesh.refined(np.flatnonzero(marked))
-    return mesh
+        mesh = refined_cells(mesh, marked)
+    return with_edges(mesh)
+
+
+def _fast_refinement_applies(mesh: MeshTri) -> bool:
+    """True if ``mesh.refined(cells)`` is scikit-fem's red-green-blue ``MeshTri1._adaptive``."""
+    from skfem.mesh.mesh_tri_1 import MeshTri1
+
+    return (type(mesh)._adaptive is MeshTri1._adaptive and mesh.boundaries is None
+            and all(hasattr(MeshTri1, f) for f in ("_adaptive_sort_mesh", "_adaptive_find_facets",
+                                                    "_adaptive_split_elements")))
+
+
+def refined_cells(mesh: MeshTri, cells: NDArray[np.int64]) -> MeshTri:
+    """``mesh.refined(cells)``: the same red-green-blue refinement and the same mesh, with the
+    edges of the intermediate sorted mesh built by :func:`mesh_edges` (the edge construction is
+    80 % of scikit-fem's refinement at 1e5 cells). Falls back to ``mesh.refined`` for meshes
+    other than scikit-fem's linear triangles or with named boundaries of scikit-fem.
+
+    >>> m = MeshTri().refined(2)
+    >>> r = refined_cells(m, np.array([0, 5]))
+    >>> q = m.refined(np.array([0, 5]))
+    >>> bool(np.array_equal(r.t, q.t) and np.array_equal(r.p, q.p))
+    True
+    """
+    if not _fast_refinement_applies(mesh):
+        return mesh.refined(cells)
+    t = mesh._adaptive_sort_mesh(mesh.p, mesh.t)  # longest edge (0, 2) in every cell
+    edges, t2f = mesh_edges(t, mesh.p.shape[1])
+    view = SimpleNamespace(p=mesh.p, t=t, facets=edges, t2f=t2f)  # what the two steps read
+    split = mesh._adaptive_find_facets(view, cells)
+    doflocs, new_t, subdomains = mesh._adaptive_split_elements(view, split, mesh.subdomains)
+    return replace(mesh, doflocs=doflocs, t=new_t, _boundaries=None, _subdomains=subdomains)
 
 
 def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length: float,

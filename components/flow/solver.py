@@ -39,6 +39,7 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1
 
+from .. import p1_assembly
 from ..fem import CellwiseMatrix, Factorization, matvec_add
 from ..interface import (
     Causality,
@@ -143,6 +144,7 @@ class FlowSolver(ComponentBase):
         mesh = domain.mesh
         self.basis = Basis(mesh, ElementTriP1(), intorder=2)
         self._areas = domain.areas
+        # P1: scikit-fem's element matrices on the pattern of the vertex adjacency (no triplet sort)
         self._op_A = CellwiseMatrix.from_form(forms.darcy, self.basis)
         self._op_M = CellwiseMatrix.from_form(forms.mass, self.basis)
         self._op_avg = CellwiseMatrix.cell_mean_mass(mesh)
@@ -155,13 +157,7 @@ class FlowSolver(ComponentBase):
             (np.full(3 * nt, 1 / 3), (np.repeat(np.arange(nt), 3), mesh.t.T.reshape(-1))),
             shape=(nt, domain.n_nodes),
         )
-        b0 = Basis(mesh, ElementTriP1(), intorder=0)
-        rows = np.tile(np.arange(nt), 3)
-        cols = mesh.t.reshape(-1)
-        self._Gx = sp.csr_matrix((np.concatenate([b0.basis[i][0].grad[0][:, 0] for i in range(3)]),
-                                  (rows, cols)), shape=(nt, domain.n_nodes))
-        self._Gy = sp.csr_matrix((np.concatenate([b0.basis[i][0].grad[1][:, 0] for i in range(3)]),
-                                  (rows, cols)), shape=(nt, domain.n_nodes))
+        self._Gx, self._Gy = p1_assembly.gradient_operators(mesh)
         self._h2 = domain.h_cells() ** 2
         self._well_nodes = domain.nodes(params.well) if params.well else np.zeros(0, dtype=np.int64)
         dr = [domain.nodes(n) for n in params.drained]

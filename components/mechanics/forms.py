@@ -1,16 +1,26 @@
 """Weak forms of the mechanics component, each a small named factory (unit coefficients).
 
 Per-cell coefficients (ρλ, ρμ, α) are applied by :class:`components.fem.CellwiseMatrix`, so
-every form here is assembled once per mesh with a unit coefficient.
+every form here is assembled once per mesh with a unit coefficient. :func:`cellwise_operators`
+assembles the ones the solver needs: in closed form for P1 (:mod:`components.p1_assembly`,
+equal to the quadrature of these forms to rounding), with scikit-fem otherwise.
 """
 
 from __future__ import annotations
 
-from skfem import BilinearForm, LinearForm
+from dataclasses import dataclass
+
+import scipy.sparse as sp
+from skfem import Basis, BilinearForm, ElementTriP1, ElementVector, LinearForm
 from skfem.helpers import ddot, div, dot, sym_grad
 
+from .. import p1_assembly
+from ..fem import CellwiseMatrix, cell_areas, cellwise_vector_operator
+
 __all__ = [
+    "CellwiseOperators",
     "biot_coupling",
+    "cellwise_operators",
     "lambda_part",
     "mu_part",
     "strain_component",
@@ -50,3 +60,44 @@ def strain_component(i: int, j: int) -> LinearForm:
 def traction_load(v, w):
     """∫_Γ t·v ds for a traction vector passed as ``t`` (shape (2, ...))."""
     return dot(w["t"], v)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CellwiseOperators:
+    """The mechanics operators with per-cell coefficients, assembled once per mesh."""
+
+    lam: CellwiseMatrix  #: :func:`lambda_part`
+    mu: CellwiseMatrix  #: :func:`mu_part`
+    biot: CellwiseMatrix  #: :func:`biot_coupling` (rows: displacement dofs, columns: pressure)
+    strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]  #: cell-mean ε_xx, ε_yy, ε_xy (cell × dof)
+
+
+def _is_vector_p1(basis: Basis) -> bool:
+    elem = basis.elem
+    return isinstance(elem, ElementVector) and type(elem.elem) is ElementTriP1
+
+
+def cellwise_operators(basis: Basis, p_basis: Basis) -> CellwiseOperators:
+    """λ, μ and Biot operators and the cell-mean strain operators on ``basis`` (vector P1 or P2).
+
+    Vector P1 takes the closed form of :mod:`components.p1_assembly` (about 10× faster than
+    the quadrature at 1e5 cells, same matrices to rounding); other elements go through
+    scikit-fem with :func:`skfem_cellwise_operators`.
+    """
+    if _is_vector_p1(basis):
+        mesh = basis.mesh
+        lam, mu = p1_assembly.elasticity_operators(mesh)
+        return CellwiseOperators(lam=lam, mu=mu, biot=p1_assembly.biot_operator(mesh),
+                                 strain=p1_assembly.strain_operators(mesh))
+    return skfem_cellwise_operators(basis, p_basis)
+
+
+def skfem_cellwise_operators(basis: Basis, p_basis: Basis) -> CellwiseOperators:
+    """:class:`CellwiseOperators` by scikit-fem's quadrature of the forms of this module (any element)."""
+    inv_a = sp.diags(1.0 / cell_areas(basis.mesh))
+    strain = tuple((inv_a @ cellwise_vector_operator(strain_component(i, j), basis).T).tocsr()
+                   for i, j in ((0, 0), (1, 1), (0, 1)))
+    return CellwiseOperators(lam=CellwiseMatrix.from_form(lambda_part, basis),
+                             mu=CellwiseMatrix.from_form(mu_part, basis),
+                             biot=CellwiseMatrix.from_form(biot_coupling, p_basis, basis),
+                             strain=strain)

@@ -33,11 +33,9 @@ from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
 
 from ..fem import (
-    CellwiseMatrix,
     Factorization,
     FixedPattern,
     cell_average_operator,
-    cellwise_vector_operator,
     matvec_add,
     refactor,
 )
@@ -164,14 +162,9 @@ class MechanicsSolver(ComponentBase):
         self.p_basis = Basis(mesh, ElementTriP1(), quadrature=self.basis.quadrature)
         self.ndof = self.basis.N
         self._areas = domain.areas
-        self._op_lam = CellwiseMatrix.from_form(forms.lambda_part, self.basis)
-        self._op_mu = CellwiseMatrix.from_form(forms.mu_part, self.basis)
-        self._op_B = CellwiseMatrix.from_form(forms.biot_coupling, self.p_basis, self.basis)
-        inv_a = sp.diags(1.0 / self._areas)
-        self._Dxx, self._Dyy, self._Dxy = (
-            (inv_a @ cellwise_vector_operator(forms.strain_component(i, j), self.basis).T).tocsr()
-            for i, j in ((0, 0), (1, 1), (0, 1))
-        )
+        ops = forms.cellwise_operators(self.basis, self.p_basis)  # closed form for P1
+        self._op_lam, self._op_mu, self._op_B = ops.lam, ops.mu, ops.biot
+        self._Dxx, self._Dyy, self._Dxy = ops.strain
         self._Dvol = (self._Dxx + self._Dyy).tocsr()
         self._Pbar = cell_average_operator(mesh)
         s0 = np.asarray(params.insitu_stress, dtype=float)
