@@ -29,8 +29,9 @@ def mesh_edges(t: NDArray[np.integer], n_vertices: int) -> tuple[NDArray[np.int3
     >>> bool(np.array_equal(f, m.facets) and np.array_equal(t2f, m.t2f))
     True
     """
-    pairs = np.sort(np.hstack([t[[0, 1]], t[[1, 2]], t[[0, 2]]]), axis=0).astype(np.int64)
-    keys, t2f = np.unique(pairs[0] * n_vertices + pairs[1], return_inverse=True)
+    a = np.concatenate([t[0], t[1], t[0]]).astype(np.int64)
+    b = np.concatenate([t[1], t[2], t[2]]).astype(np.int64)
+    keys, t2f = np.unique(np.minimum(a, b) * n_vertices + np.maximum(a, b), return_inverse=True)
     edges = np.vstack([keys // n_vertices, keys % n_vertices]).astype(np.int32)
     return edges, t2f.reshape(3, -1)
 

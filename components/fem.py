@@ -154,9 +154,11 @@ class CellwiseMatrix:
         return cell_mean_mass_operator(mesh)
 
     def matrix(self, coeff: NDArray[np.float64]) -> sp.csr_matrix:
-        """Return ``Σ_T coeff_T A_T`` as CSR (a fresh matrix sharing the index arrays)."""
-        out = self.pattern.copy()
-        out.data = self.weights @ np.asarray(coeff, dtype=float)
+        """Return ``Σ_T coeff_T A_T`` as CSR (a fresh matrix, copies of the pattern's index arrays)."""
+        P = self.pattern
+        out = sp.csr_matrix((self.weights @ np.asarray(coeff, dtype=float), P.indices.copy(), P.indptr.copy()),
+                            shape=P.shape)
+        out.has_sorted_indices = P.has_sorted_indices
         return out
 
 

@@ -37,6 +37,8 @@ import scipy.sparse as sp
 from numpy.typing import NDArray
 from scipy.sparse import _sparsetools
 from skfem import ElementTriP1, ElementVector
+from skfem.quadrature import get_quadrature
+from skfem.refdom import RefTri
 
 from .edges import with_edges
 from .fem import CellwiseMatrix, _entry_map
@@ -47,16 +49,18 @@ __all__ = [
     "biot_operator",
     "block_slots",
     "cell_mean_mass_operator",
+    "darcy_operator",
     "elasticity_operators",
     "form_entry_layout",
     "gradient_operators",
+    "mass_operator",
     "p1_components",
     "p1_mesh",
     "strain_operators",
 ]
 
 Array = NDArray[np.float64]
-Index = NDArray[np.int64]
+Index = NDArray[np.integer]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -101,7 +105,9 @@ class EntryLayout:
         """Layout of the entries with slots ``slots`` (n_cells, k) in a pattern of ``nnz`` entries."""
         nt, k = slots.shape
         n = nt * k
-        rows = slots.reshape(-1).astype(np.int32)
+        if nnz >= 2**31 or n >= 2**31:
+            raise ValueError(f"EntryLayout: {n} entries in {nnz} slots exceed 32-bit CSR indices")
+        rows = slots.reshape(-1).astype(np.int32, copy=False)
         cells = np.repeat(np.arange(nt, dtype=np.int32), k)
         indptr = np.empty(nnz + 1, dtype=np.int32)
         indices = np.empty(n, dtype=np.int32)
@@ -170,10 +176,10 @@ def _scalar_pattern(t: NDArray[np.int32], n: int, edges: NDArray[np.int32],
     lo, hi = edges[0].astype(np.int64), edges[1].astype(np.int64)
     # entries: the diagonal of every vertex of a cell, then each edge forward (lo, hi) and backward
     inv, pattern = _entry_map(np.concatenate([verts, lo, hi]), np.concatenate([verts, hi, lo]), (n, n))
-    diag = np.full(n, -1, dtype=np.int64)
+    diag = np.full(n, -1, dtype=np.int32)
     diag[verts] = inv[:nv]
     fwd, bwd = inv[nv:nv + ne], inv[nv + ne:]
-    slot = np.empty((t.shape[1], 3, 3), dtype=np.int64)
+    slot = np.empty((t.shape[1], 3, 3), dtype=np.int32)
     for a in range(3):
         slot[:, a, a] = diag[t[a]]
     for k, (a, b) in enumerate(((0, 1), (1, 2), (0, 2))):
@@ -193,10 +199,12 @@ def _block_pattern(m: P1Mesh, kr: int, kc: int) -> tuple[sp.csr_matrix, Index, I
     """
     s = m.pattern
     n = m.n_nodes
-    ip = s.indptr.astype(np.int64)
+    if kr * kc * s.nnz >= 2**31:
+        raise ValueError(f"P1 pattern of {kr * kc * s.nnz} entries: exceeds 32-bit CSR indices")
+    ip = s.indptr.astype(np.int32)
     row_len = np.diff(ip)
-    row = np.repeat(np.arange(n, dtype=np.int64), row_len)
-    within = np.arange(s.nnz, dtype=np.int64) - ip[row]
+    row = np.repeat(np.arange(n, dtype=np.int32), row_len)
+    within = np.arange(s.nnz, dtype=np.int32) - ip[row]
     base = kr * kc * ip[row] + kc * within  # slot of (kr i, kc j) for scalar entry s = (i, j)
     step = kc * row_len[row]  # from row kr i + c to kr i + c + 1
     indices = np.empty(kr * kc * s.nnz, dtype=np.int32)
@@ -215,8 +223,8 @@ def block_slots(m: P1Mesh, kr: int, kc: int) -> tuple[sp.csr_matrix, Index]:
         return m.pattern, m.slot[:, :, None, :, None]
     pattern, base, step = _block_pattern(m, kr, kc)
     s = m.slot[:, :, None, :, None]  # (cells, a, 1, b, 1)
-    c = np.arange(kr)[:, None, None]
-    d = np.arange(kc)
+    c = np.arange(kr, dtype=np.int32)[:, None, None]
+    d = np.arange(kc, dtype=np.int32)
     return pattern, base[s] + c * step[s] + d
 
 
@@ -270,6 +278,42 @@ def _operator(pattern: sp.csr_matrix, slots: Index, values: Array) -> CellwiseMa
     return CellwiseMatrix(pattern=pattern, weights=layout.weights(np.broadcast_to(values, slots.shape)))
 
 
+def _quadrature(pointwise: Array, m: P1Mesh, intorder: int) -> Array:
+    """Σ_q v_q(a, b) |det J| w_q per cell (cells, 3, 3), as scikit-fem's ``BilinearForm`` sums it.
+
+    ``pointwise`` (n_q, cells or 1, 3, 3) holds the integrand at the points of scikit-fem's rule of
+    ``intorder``; the products with ``|det J| w_q`` and their sum over q (in order) are the
+    operations of scikit-fem's kernel, so the result is its quadrature bit for bit.
+    """
+    _, w = get_quadrature(RefTri, intorder)
+    absdet = 2.0 * m.areas  # |det J|, exactly (areas are |det J|/2)
+    out = pointwise[0] * (absdet * w[0])[:, None, None]
+    for q in range(1, w.size):
+        out = out + pointwise[q] * (absdet * w[q])[:, None, None]
+    return out
+
+
+def darcy_operator(mesh) -> CellwiseMatrix:
+    """``Σ_T c_T ∫_T ∇p·∇q``: bit for bit ``CellwiseMatrix.from_form(flow.forms.darcy, Basis(mesh,
+    ElementTriP1(), intorder=2))`` (the same products and sums), without building the basis."""
+    m = p1_mesh(mesh)
+    g = m.grads  # test a (row), trial b (column): the form's dot(grad u, grad v), u the trial
+    v = g[:, None, :, 0] * g[:, :, None, 0] + g[:, None, :, 1] * g[:, :, None, 1]
+    npts = get_quadrature(RefTri, 2)[1].size
+    return _operator(m.pattern, m.slot, _quadrature(np.broadcast_to(v, (npts, *v.shape)), m, 2))
+
+
+def mass_operator(mesh) -> CellwiseMatrix:
+    """``Σ_T c_T ∫_T p q``: bit for bit ``CellwiseMatrix.from_form(flow.forms.mass, Basis(mesh,
+    ElementTriP1(), intorder=2))``, without building the basis."""
+    m = p1_mesh(mesh)
+    x, _ = get_quadrature(RefTri, 2)
+    elem = ElementTriP1()
+    phi = np.stack([elem.lbasis(x, a)[0] for a in range(3)])  # (3 vertices, n_q)
+    v = (phi[None, :, :] * phi[:, None, :]).transpose(2, 0, 1)[:, None]  # (n_q, 1, a, b): u_b v_a
+    return _operator(m.pattern, m.slot, _quadrature(v, m, 2))
+
+
 def cell_mean_mass_operator(mesh) -> CellwiseMatrix:
     """``Σ_T c_T |T| p̄_T q̄_T``: entries |T|/9 (as ``CellwiseMatrix.cell_mean_mass`` built them
     from COO triplets, the same values)."""
@@ -287,7 +331,8 @@ def elasticity_operators(mesh) -> tuple[CellwiseMatrix, CellwiseMatrix]:
     gi = g[:, :, :, None, None]  # g_i[c] at [cell, i, c, ·, ·]
     lam = (area * gi) * g[:, None, None, :, :]  # |T| g_i[c] g_j[d]
     mu = (area * g[:, :, None, None, :]) * g.transpose(0, 2, 1)[:, None, :, :, None]  # |T| g_i[d] g_j[c]
-    dots = area[:, :, 0, :, 0] * np.einsum("nik,njk->nij", g, g)  # |T| g_i·g_j
+    gx, gy = g[:, :, 0], g[:, :, 1]
+    dots = area[:, :, 0, :, 0] * (gx[:, :, None] * gx[:, None, :] + gy[:, :, None] * gy[:, None, :])  # |T| g_i·g_j
     for c in range(2):
         mu[:, :, c, :, c] += dots
     # λ and μ parts: one pattern object and one weights structure

@@ -80,9 +80,11 @@ def _centroids(mesh: MeshTri) -> Array:
 
 
 def _h(mesh: MeshTri) -> Array:
-    p, t = mesh.p, mesh.t
-    e = [np.linalg.norm(p[:, t[i]] - p[:, t[(i + 1) % 3]], axis=0) for i in range(3)]
-    return np.max(e, axis=0)
+    """Longest edge per cell: the square root of the largest squared length (sqrt is monotone and
+    correctly rounded, so this is bit for bit the largest ``np.linalg.norm`` of the edges)."""
+    x, y = mesh.p[0][mesh.t], mesh.p[1][mesh.t]  # (3, cells)
+    dx, dy = x - np.roll(x, -1, axis=0), y - np.roll(y, -1, axis=0)
+    return np.sqrt(np.max(dx * dx + dy * dy, axis=0))
 
 
 def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float,

@@ -33,6 +33,7 @@ new damage is instantaneous at frozen pressure (seed §4).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -54,7 +55,6 @@ from ..interface import (
 from ..materials import PoroMaterial
 from ..mesh import Domain
 from ..timing import PhaseTimer
-from . import forms
 from .params import FlowParams
 
 __all__ = ["FlowSolver", "FlowSystem"]
@@ -142,11 +142,10 @@ class FlowSolver(ComponentBase):
     def _assemble_operators(self) -> None:
         domain, material, params = self.domain, self.material, self.params
         mesh = domain.mesh
-        self.basis = Basis(mesh, ElementTriP1(), intorder=2)
         self._areas = domain.areas
-        # P1: scikit-fem's element matrices on the pattern of the vertex adjacency (no triplet sort)
-        self._op_A = CellwiseMatrix.from_form(forms.darcy, self.basis)
-        self._op_M = CellwiseMatrix.from_form(forms.mass, self.basis)
+        # bit for bit CellwiseMatrix.from_form(forms.darcy / forms.mass, self.basis), without the basis
+        self._op_A = p1_assembly.darcy_operator(mesh)
+        self._op_M = p1_assembly.mass_operator(mesh)
         self._op_avg = CellwiseMatrix.cell_mean_mass(mesh)
         nt = domain.n_cells
         self._Csum = sp.csr_matrix(
@@ -199,6 +198,11 @@ class FlowSolver(ComponentBase):
         self._inputs.update(
             stabilisation_scale=np.asarray(params.stabilisation_scale),
         )
+
+    @cached_property
+    def basis(self) -> Basis:
+        """scikit-fem P1 basis of the pressure, the one of :mod:`.forms` (built on demand)."""
+        return Basis(self.domain.mesh, ElementTriP1(), intorder=2)
 
     def _check_shared_pattern(self) -> None:
         P = self._op_A.pattern

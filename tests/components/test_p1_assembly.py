@@ -93,6 +93,14 @@ def test_from_form_on_p1_is_bitwise_the_sorted_reference(bases, name):
     np.testing.assert_array_equal(fast.matrix(coeff).data, ref.matrix(coeff).data)
 
 
+@pytest.mark.parametrize("name", ["darcy", "mass"])
+def test_closed_form_flow_operators_are_bitwise_the_quadrature(bases, mesh, name):
+    """[TEST_1] the closed forms repeat scikit-fem's products and sums (intorder 2): exactly equal."""
+    closed = {"darcy": p1.darcy_operator, "mass": p1.mass_operator}[name](mesh)
+    form, u, _ = CASES[name]
+    assert_same_operator(closed, reference(form, bases[u]), rtol=0.0)
+
+
 def test_cell_mean_mass_is_bitwise_the_triplet_reference(mesh):
     """[TEST_1] |T|/9 for every vertex pair of a cell, from the adjacency instead of COO triplets."""
     t, nt, n = mesh.t, mesh.t.shape[1], mesh.p.shape[1]
