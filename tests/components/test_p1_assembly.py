@@ -1,9 +1,10 @@
 """P1 assembly without a triplet sort, and in closed form, against scikit-fem's quadrature.
 
 [TEST_1] ``CellwiseMatrix.from_form`` on P1 bases (the slots from the vertex adjacency,
-:func:`components.p1_assembly.form_entry_map`) gives bit for bit the pattern and weights of the
+:func:`components.p1_assembly.form_entry_layout`) gives bit for bit the pattern and weights of the
 reference path (the same scikit-fem element values mapped by ``components.fem._entry_map``, a
-sort of the triplets): same values, same summation order, so exactly equal;
+sort of the triplets): same values, same summation order, so exactly equal; so do the flow's
+closed-form Darcy and mass operators, which repeat scikit-fem's quadrature operations;
 [TEST_2] the closed-form λ, μ and Biot operators and the cell-mean strain operators equal the
 quadrature of the forms of ``components.mechanics.forms`` to 1e-12 relative, on the same pattern;
 [TEST_3] they are P1 elasticity: the stiffness annihilates the three rigid-body modes and gives
