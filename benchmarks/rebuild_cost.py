@@ -2,14 +2,17 @@
 
 Usage::
 
-    python benchmarks/rebuild_cost.py [--scene insitu_uniaxial] [--branch 0.6] [--repeats 3]
+    python benchmarks/rebuild_cost.py [--scene insitu_uniaxial] [--branch 0.8] [--width 0.1]
+                                      [--repeats 3] [--warmup 1]
 
 Builds the scene's simulation and topology controller, grows the mesh once to the size of the
-§6.1 runs after their first nucleations (about 1e5 cells: a refinement along two straight
-vertical branches of length ``--branch`` from the fault tips, adopted by the controller), then
+§6.1 runs after their first nucleations (about 1e5 cells: refined to δ/4 within ``--width`` of
+two straight vertical branches of length ``--branch`` from the fault tips, adopted by the
+controller), then
 times ``topology.refine.refine_around`` for one nucleation-sized set of cells just ahead of the
 upper branch, ``--repeats`` times from the same state (``refine_around`` does not change the
-controller). Prints, per phase, the median CPU time (``time.process_time``) over the repeats:
+controller), with one BLAS thread as ``TopologyController.after_step`` runs it. Prints, per
+phase, the median CPU time (``time.process_time``) over the repeats:
 the mesh refinement (``refine_mesh_near``), the transfer of cells and boundaries
 (``transfer_domain``), the pressure interpolation (``interpolate_p1``) and the rebuild of the
 simulation (``rebuild_simulation``: assembly of the operators, mechanics equilibration, coupler
@@ -27,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import functools
+import os
 import platform
 import statistics
 import sys
@@ -36,6 +40,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import scipy
+import skfem
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -50,6 +56,16 @@ TIMED = (
     ("  flow assembly", "components.flow.solver", "FlowSolver._assemble_operators"),
     ("  factorisations (Factorization)", "components.fem", "Factorization.__init__"),
 )
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def _wrap(totals: dict[str, float], label: str, fn: Callable) -> Callable:
@@ -132,6 +148,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.repeats < 1 or a.warmup < 0 or not (a.branch > 0 and a.width > 0):
         ap.error(f"--repeats {a.repeats!r} must be >= 1, --warmup {a.warmup!r} >= 0, --branch {a.branch!r} "
                  f"and --width {a.width!r} > 0")
+    from components.fem import factorization_counts
+    from components.threads import single_blas_thread
     from topology.refine import refine_around
 
     ctl, end = grown_controller(a.scene, a.branch, a.width)
@@ -139,27 +157,34 @@ def main(argv: list[str] | None = None) -> int:
     d = ctl.settings.diameter
     # one nucleation-sized inclusion just beyond the refined strip (its cells are coarser)
     omega = np.hypot(*(dom.centroids - (end + np.array([0.0, a.width - 0.5 * d]))).T) <= 0.5 * d
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
-          f"numpy {np.__version__}")
+    print(f"machine: {_cpu_model()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+          f"numpy {np.__version__}, scipy {scipy.__version__}, scikit-fem {skfem.__version__}; "
+          f"1-min load average at start {os.getloadavg()[0]:.1f}")
     print(f"mesh before the timed refinement: {dom.n_cells} cells, {dom.n_nodes} nodes; "
           f"inclusion of {int(omega.sum())} cells")
     runs: list[dict[str, float]] = []
-    cells = 0
+    cells = n_factor = 0
     for _ in range(a.warmup):  # the VM's first touch of fresh memory costs up to 0.1 ms per page
-        refine_around(ctl, omega)
+        with single_blas_thread():
+            refine_around(ctl, omega)
     for _ in range(a.repeats):
         totals: dict[str, float] = defaultdict(float)
         install_timers(totals)
+        n0 = factorization_counts()["factorizations"]
         c = time.process_time()
-        res = refine_around(ctl, omega)
+        with single_blas_thread():  # as TopologyController.after_step runs it
+            res = refine_around(ctl, omega)
         totals["total refine_around"] = time.process_time() - c
+        n_factor = factorization_counts()["factorizations"] - n0
         restore_timers()
         if res is None:
             raise RuntimeError("rebuild_cost: the timed inclusion did not trigger a refinement")
         cells = res.simulation.domain.n_cells
         del res  # as in a run: the old simulation and the one being built are alive, no third
         runs.append(dict(totals))
-    print(f"refined mesh: {cells} cells; CPU seconds, median of {a.repeats}:")
+    print(f"1-min load average at end {os.getloadavg()[0]:.1f}")
+    print(f"refined mesh: {cells} cells; factorisations per rebuild: {n_factor}; CPU seconds, "
+          f"median of {a.repeats}:")
     for label in [t[0] for t in TIMED] + ["total refine_around"]:
         vals = [r.get(label, 0.0) for r in runs]
         print(f"  {label:34s} {statistics.median(vals):7.3f}   ({', '.join(f'{v:.3f}' for v in vals)})")

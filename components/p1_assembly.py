@@ -283,9 +283,12 @@ def _quadrature(pointwise: Array, m: P1Mesh, intorder: int) -> Array:
 
     ``pointwise`` (n_q, cells or 1, 3, 3) holds the integrand at the points of scikit-fem's rule of
     ``intorder``; the products with ``|det J| w_q`` and their sum over q (in order) are the
-    operations of scikit-fem's kernel, so the result is its quadrature bit for bit.
+    operations of scikit-fem's kernel, so the result is its quadrature bit for bit (numpy sums
+    fewer than 8 terms in order; larger rules are refused).
     """
     _, w = get_quadrature(RefTri, intorder)
+    if w.size >= 8:
+        raise ValueError(f"_quadrature: intorder {intorder} has {w.size} points; at most 7 sum in order")
     absdet = 2.0 * m.areas  # |det J|, exactly (areas are |det J|/2)
     out = pointwise[0] * (absdet * w[0])[:, None, None]
     for q in range(1, w.size):

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import scipy.sparse as sp
-from skfem import Basis, BilinearForm, ElementTriP1, ElementVector, LinearForm
+from skfem import Basis, BilinearForm, LinearForm
 from skfem.helpers import ddot, div, dot, sym_grad
 
 from .. import p1_assembly
@@ -23,6 +23,7 @@ __all__ = [
     "cellwise_operators",
     "lambda_part",
     "mu_part",
+    "skfem_cellwise_operators",
     "strain_component",
     "traction_load",
 ]
@@ -72,19 +73,15 @@ class CellwiseOperators:
     strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]  #: cell-mean ε_xx, ε_yy, ε_xy (cell × dof)
 
 
-def _is_vector_p1(basis: Basis) -> bool:
-    elem = basis.elem
-    return isinstance(elem, ElementVector) and type(elem.elem) is ElementTriP1
-
-
 def cellwise_operators(basis: Basis, p_basis: Basis) -> CellwiseOperators:
     """λ, μ and Biot operators and the cell-mean strain operators on ``basis`` (vector P1 or P2).
 
-    Vector P1 takes the closed form of :mod:`components.p1_assembly` (about 10× faster than
-    the quadrature at 1e5 cells, same matrices to rounding); other elements go through
-    scikit-fem with :func:`skfem_cellwise_operators`.
+    Vector P1 (with scikit-fem's dof numbering) takes the closed form of
+    :mod:`components.p1_assembly` (several times faster than the quadrature at 1e5 cells, same
+    matrices to rounding); other elements go through scikit-fem with
+    :func:`skfem_cellwise_operators`.
     """
-    if _is_vector_p1(basis):
+    if p1_assembly.p1_components(basis) == 2:
         mesh = basis.mesh
         lam, mu = p1_assembly.elasticity_operators(mesh)
         return CellwiseOperators(lam=lam, mu=mu, biot=p1_assembly.biot_operator(mesh),

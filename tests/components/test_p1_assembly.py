@@ -191,3 +191,18 @@ def test_non_triangle_mesh_is_refused():
 
     with pytest.raises(ValueError, match="P1 triangles need 3"):
         p1.p1_mesh(MeshQuad())
+
+
+def test_mechanics_dispatch_takes_the_closed_form_for_p1_only(mesh, bases):
+    """[TEST_2] forms.cellwise_operators: closed form for vector P1, equal to the quadrature path."""
+    fast = mech_forms.cellwise_operators(bases["vector"], bases["pressure"])
+    ref = mech_forms.skfem_cellwise_operators(bases["vector"], bases["pressure"])
+    for name in ("lam", "mu", "biot"):
+        assert_same_operator(getattr(fast, name), getattr(ref, name), rtol=CLOSED_FORM_RTOL)
+    # the closed form differs from the quadrature in the last bits somewhere: it was really taken
+    assert not np.array_equal(fast.mu.weights.data, ref.mu.weights.data)
+    for a, b in zip(fast.strain, ref.strain, strict=True):
+        b = b.copy()
+        b.sort_indices()
+        assert_same_structure(a, b)
+        np.testing.assert_allclose(a.data, b.data, rtol=0.0, atol=CLOSED_FORM_RTOL * np.abs(b.data).max())
