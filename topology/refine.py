@@ -257,16 +257,21 @@ def _parents(old: MeshTri, new: MeshTri) -> NDArray[np.int64]:
         hit = okeys[order][pos] == nkeys
         parent[cand[hit]] = order[pos[hit]]
         todo = np.flatnonzero(parent < 0)
-    if todo.size:
-        parent[todo], _ = locate_points(old, _centroids(new)[todo].T)
+    if todo.size:  # a cell kept as it was holds no new cell: search the others only
+        kept = np.zeros(old.t.shape[1], dtype=bool)
+        kept[parent[parent >= 0]] = True
+        parent[todo], _ = locate_points(old, _centroids(new)[todo].T, cells=np.flatnonzero(~kept))
     return parent
 
 
-def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray[np.int64], Array]:
+def locate_points(mesh: MeshTri, points: Array, *, k: int = 12,
+                  cells: NDArray[np.int64] | None = None) -> tuple[NDArray[np.int64], Array]:
     """Cell containing each point (2, n) and its barycentric coordinates (n, 3).
 
     A KD-tree over the cell centroids gives ``k`` candidate cells per point; the first
     candidate with all barycentric coordinates ≥ −1e-10 wins (``-1`` if none does).
+    ``cells``: the cells that can contain the points (a hint that shrinks the tree; points
+    found in none of them are searched in all cells).
 
     Examples
     --------
@@ -278,6 +283,18 @@ def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray
     pts = np.asarray(points, dtype=float).T  # (n, 2)
     n = pts.shape[0]
     p, t = mesh.p, mesh.t
+    if cells is not None:
+        cells = np.asarray(cells, dtype=np.int64)
+        if cells.size == 0:
+            return locate_points(mesh, points, k=k)
+        sub = MeshTri(p, t[:, cells], sort_t=False, validate=False)
+        cell, lam = locate_points(sub, points, k=k)
+        found = cell >= 0
+        cell[found] = cells[cell[found]]
+        miss = np.flatnonzero(~found)
+        if miss.size:
+            cell[miss], lam[miss] = locate_points(mesh, pts[miss].T, k=k)
+        return cell, lam
     k = min(k, t.shape[1])
     _, cand = cKDTree(_centroids(mesh)).query(pts, k=k)
     cand = np.asarray(cand).reshape(n, k)
@@ -305,8 +322,10 @@ def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray
     return cell, lam
 
 
-def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array) -> Array:
-    """P1 interpolation of nodal ``values`` of ``old_mesh`` at ``points`` (2, n).
+def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array, *,
+                   cells: NDArray[np.int64] | None = None) -> Array:
+    """P1 interpolation of nodal ``values`` of ``old_mesh`` at ``points`` (2, n); ``cells``: the
+    old cells that can contain the new points (:func:`locate_points`).
 
     Examples
     --------
@@ -322,7 +341,7 @@ def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array) -> Array:
     if pts.shape[1] >= n_old and np.array_equal(pts[:, :n_old], old_mesh.p):
         out[:n_old] = v  # the old vertices of a nested refinement keep their values
         start = n_old
-    cell, lam = locate_points(old_mesh, pts[:, start:])
+    cell, lam = locate_points(old_mesh, pts[:, start:], cells=cells)
     if np.any(cell < 0):
         raise RuntimeError("interpolate_p1: a point lies outside the old mesh")
     out[start:] = (lam * v[old_mesh.t[:, cell].T]).sum(axis=1)
@@ -404,7 +423,8 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
     damage = controller._damage[parent]
     inputs = controller.cell_inputs(damage=damage, sim=_MaterialView(material))
     p_src = sim.flow.get("pressure") if getattr(sim, "flow", None) is not None else sim.mechanics.get("pressure")
-    pressure = interpolate_p1(dom.mesh, p_src, mesh.p)
+    refined = np.flatnonzero(np.bincount(parent, minlength=dom.n_cells) > 1)  # new vertices lie in these
+    pressure = interpolate_p1(dom.mesh, p_src, mesh.p, cells=refined)
     new_sim = rebuild_simulation(sim, domain=new_dom, material=material, parent=parent, cell_inputs=inputs,
                                  pressure=pressure, time=sim.time)
     return RefinementResult(simulation=new_sim, parent=parent)
