@@ -40,6 +40,7 @@ coarse cell, larger than πd²/4). This limitation is documented in docs/topolog
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 from skfem import MeshTri
 
+from components.edges import mesh_edges, with_edges
 from components.materials import PoroMaterial
 from components.mesh import Domain
 
@@ -58,6 +60,7 @@ __all__ = [
     "rebuild_simulation",
     "refine_around",
     "refine_mesh_near",
+    "refined_cells",
     "transfer_domain",
 ]
 
@@ -77,9 +80,11 @@ def _centroids(mesh: MeshTri) -> Array:
 
 
 def _h(mesh: MeshTri) -> Array:
-    p, t = mesh.p, mesh.t
-    e = [np.linalg.norm(p[:, t[i]] - p[:, t[(i + 1) % 3]], axis=0) for i in range(3)]
-    return np.max(e, axis=0)
+    """Longest edge per cell: the square root of the largest squared length (sqrt is monotone and
+    correctly rounded, so this is bit for bit the largest ``np.linalg.norm`` of the edges)."""
+    x, y = mesh.p[0][mesh.t], mesh.p[1][mesh.t]  # (3, cells)
+    dx, dy = x - np.roll(x, -1, axis=0), y - np.roll(y, -1, axis=0)
+    return np.sqrt(np.max(dx * dx + dy * dy, axis=0))
 
 
 def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float,
@@ -98,12 +103,45 @@ def refine_mesh_near(mesh: MeshTri, points: Array, *, radius: float, size: float
         return mesh
     tree = cKDTree(pts)
     for _ in range(max_passes):
-        dist, _ = tree.query(_centroids(mesh), k=1, distance_upper_bound=2.0 * radius)  # inf beyond
-        marked = (dist <= radius) & (_h(mesh) > size * (1 + 1e-9))
-        if not marked.any() or mesh.t.shape[1] >= max_cells:
+        coarse = np.flatnonzero(_h(mesh) > size * (1 + 1e-9))  # only these can be marked
+        centroids = mesh.p[:, mesh.t[:, coarse]].mean(axis=1).T
+        dist, _ = tree.query(centroids, k=1, distance_upper_bound=2.0 * radius)  # inf beyond
+        marked = coarse[dist <= radius]
+        if marked.size == 0 or mesh.t.shape[1] >= max_cells:
             break
-        mesh = mesh.refined(np.flatnonzero(marked))
-    return mesh
+        mesh = refined_cells(mesh, marked)
+    return with_edges(mesh)
+
+
+def _fast_refinement_applies(mesh: MeshTri) -> bool:
+    """True if ``mesh.refined(cells)`` is scikit-fem's red-green-blue ``MeshTri1._adaptive``."""
+    from skfem.mesh.mesh_tri_1 import MeshTri1
+
+    return (type(mesh)._adaptive is MeshTri1._adaptive and mesh.boundaries is None
+            and all(hasattr(MeshTri1, f) for f in ("_adaptive_sort_mesh", "_adaptive_find_facets",
+                                                    "_adaptive_split_elements")))
+
+
+def refined_cells(mesh: MeshTri, cells: NDArray[np.int64]) -> MeshTri:
+    """``mesh.refined(cells)``: the same red-green-blue refinement and the same mesh, with the
+    edges of the intermediate sorted mesh built by :func:`mesh_edges` (the edge construction is
+    80 % of scikit-fem's refinement at 1e5 cells). Falls back to ``mesh.refined`` for meshes
+    other than scikit-fem's linear triangles or with named boundaries of scikit-fem.
+
+    >>> m = MeshTri().refined(2)
+    >>> r = refined_cells(m, np.array([0, 5]))
+    >>> q = m.refined(np.array([0, 5]))
+    >>> bool(np.array_equal(r.t, q.t) and np.array_equal(r.p, q.p))
+    True
+    """
+    if not _fast_refinement_applies(mesh):
+        return mesh.refined(cells)
+    t = mesh._adaptive_sort_mesh(mesh.p, mesh.t)  # longest edge (0, 2) in every cell
+    edges, t2f = mesh_edges(t, mesh.p.shape[1])
+    view = SimpleNamespace(p=mesh.p, t=t, facets=edges, t2f=t2f)  # what the two steps read
+    split = mesh._adaptive_find_facets(view, cells)
+    doflocs, new_t, subdomains = mesh._adaptive_split_elements(view, split, mesh.subdomains)
+    return replace(mesh, doflocs=doflocs, t=new_t, _boundaries=None, _subdomains=subdomains)
 
 
 def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length: float,
@@ -219,16 +257,21 @@ def _parents(old: MeshTri, new: MeshTri) -> NDArray[np.int64]:
         hit = okeys[order][pos] == nkeys
         parent[cand[hit]] = order[pos[hit]]
         todo = np.flatnonzero(parent < 0)
-    if todo.size:
-        parent[todo], _ = locate_points(old, _centroids(new)[todo].T)
+    if todo.size:  # a cell kept as it was holds no new cell: search the others only
+        kept = np.zeros(old.t.shape[1], dtype=bool)
+        kept[parent[parent >= 0]] = True
+        parent[todo], _ = locate_points(old, _centroids(new)[todo].T, cells=np.flatnonzero(~kept))
     return parent
 
 
-def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray[np.int64], Array]:
+def locate_points(mesh: MeshTri, points: Array, *, k: int = 12,
+                  cells: NDArray[np.int64] | None = None) -> tuple[NDArray[np.int64], Array]:
     """Cell containing each point (2, n) and its barycentric coordinates (n, 3).
 
     A KD-tree over the cell centroids gives ``k`` candidate cells per point; the first
     candidate with all barycentric coordinates ≥ −1e-10 wins (``-1`` if none does).
+    ``cells``: the cells that can contain the points (a hint that shrinks the tree; points
+    found in none of them are searched in all cells).
 
     Examples
     --------
@@ -240,6 +283,18 @@ def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray
     pts = np.asarray(points, dtype=float).T  # (n, 2)
     n = pts.shape[0]
     p, t = mesh.p, mesh.t
+    if cells is not None:
+        cells = np.asarray(cells, dtype=np.int64)
+        if cells.size == 0:
+            return locate_points(mesh, points, k=k)
+        sub = MeshTri(p, t[:, cells], sort_t=False, validate=False)
+        cell, lam = locate_points(sub, points, k=k)
+        found = cell >= 0
+        cell[found] = cells[cell[found]]
+        miss = np.flatnonzero(~found)
+        if miss.size:
+            cell[miss], lam[miss] = locate_points(mesh, pts[miss].T, k=k)
+        return cell, lam
     k = min(k, t.shape[1])
     _, cand = cKDTree(_centroids(mesh)).query(pts, k=k)
     cand = np.asarray(cand).reshape(n, k)
@@ -267,8 +322,10 @@ def locate_points(mesh: MeshTri, points: Array, *, k: int = 12) -> tuple[NDArray
     return cell, lam
 
 
-def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array) -> Array:
-    """P1 interpolation of nodal ``values`` of ``old_mesh`` at ``points`` (2, n).
+def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array, *,
+                   cells: NDArray[np.int64] | None = None) -> Array:
+    """P1 interpolation of nodal ``values`` of ``old_mesh`` at ``points`` (2, n); ``cells``: the
+    old cells that can contain the new points (:func:`locate_points`).
 
     Examples
     --------
@@ -284,7 +341,7 @@ def interpolate_p1(old_mesh: MeshTri, values: Array, points: Array) -> Array:
     if pts.shape[1] >= n_old and np.array_equal(pts[:, :n_old], old_mesh.p):
         out[:n_old] = v  # the old vertices of a nested refinement keep their values
         start = n_old
-    cell, lam = locate_points(old_mesh, pts[:, start:])
+    cell, lam = locate_points(old_mesh, pts[:, start:], cells=cells)
     if np.any(cell < 0):
         raise RuntimeError("interpolate_p1: a point lies outside the old mesh")
     out[start:] = (lam * v[old_mesh.t[:, cell].T]).sum(axis=1)
@@ -366,7 +423,8 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
     damage = controller._damage[parent]
     inputs = controller.cell_inputs(damage=damage, sim=_MaterialView(material))
     p_src = sim.flow.get("pressure") if getattr(sim, "flow", None) is not None else sim.mechanics.get("pressure")
-    pressure = interpolate_p1(dom.mesh, p_src, mesh.p)
+    refined = np.flatnonzero(np.bincount(parent, minlength=dom.n_cells) > 1)  # new vertices lie in these
+    pressure = interpolate_p1(dom.mesh, p_src, mesh.p, cells=refined)
     new_sim = rebuild_simulation(sim, domain=new_dom, material=material, parent=parent, cell_inputs=inputs,
                                  pressure=pressure, time=sim.time)
     return RefinementResult(simulation=new_sim, parent=parent)

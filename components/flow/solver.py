@@ -33,12 +33,14 @@ new damage is instantaneous at frozen pressure (seed §4).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1
 
+from .. import p1_assembly
 from ..fem import CellwiseMatrix, Factorization, matvec_add
 from ..interface import (
     Causality,
@@ -53,7 +55,6 @@ from ..interface import (
 from ..materials import PoroMaterial
 from ..mesh import Domain
 from ..timing import PhaseTimer
-from . import forms
 from .params import FlowParams
 
 __all__ = ["FlowSolver", "FlowSystem"]
@@ -141,10 +142,10 @@ class FlowSolver(ComponentBase):
     def _assemble_operators(self) -> None:
         domain, material, params = self.domain, self.material, self.params
         mesh = domain.mesh
-        self.basis = Basis(mesh, ElementTriP1(), intorder=2)
         self._areas = domain.areas
-        self._op_A = CellwiseMatrix.from_form(forms.darcy, self.basis)
-        self._op_M = CellwiseMatrix.from_form(forms.mass, self.basis)
+        # bit for bit CellwiseMatrix.from_form(forms.darcy / forms.mass, self.basis), without the basis
+        self._op_A = p1_assembly.darcy_operator(mesh)
+        self._op_M = p1_assembly.mass_operator(mesh)
         self._op_avg = CellwiseMatrix.cell_mean_mass(mesh)
         nt = domain.n_cells
         self._Csum = sp.csr_matrix(
@@ -155,13 +156,7 @@ class FlowSolver(ComponentBase):
             (np.full(3 * nt, 1 / 3), (np.repeat(np.arange(nt), 3), mesh.t.T.reshape(-1))),
             shape=(nt, domain.n_nodes),
         )
-        b0 = Basis(mesh, ElementTriP1(), intorder=0)
-        rows = np.tile(np.arange(nt), 3)
-        cols = mesh.t.reshape(-1)
-        self._Gx = sp.csr_matrix((np.concatenate([b0.basis[i][0].grad[0][:, 0] for i in range(3)]),
-                                  (rows, cols)), shape=(nt, domain.n_nodes))
-        self._Gy = sp.csr_matrix((np.concatenate([b0.basis[i][0].grad[1][:, 0] for i in range(3)]),
-                                  (rows, cols)), shape=(nt, domain.n_nodes))
+        self._Gx, self._Gy = p1_assembly.gradient_operators(mesh)
         self._h2 = domain.h_cells() ** 2
         self._well_nodes = domain.nodes(params.well) if params.well else np.zeros(0, dtype=np.int64)
         dr = [domain.nodes(n) for n in params.drained]
@@ -203,6 +198,11 @@ class FlowSolver(ComponentBase):
         self._inputs.update(
             stabilisation_scale=np.asarray(params.stabilisation_scale),
         )
+
+    @cached_property
+    def basis(self) -> Basis:
+        """scikit-fem P1 basis of the pressure, the one of :mod:`.forms` (built on demand)."""
+        return Basis(self.domain.mesh, ElementTriP1(), intorder=2)
 
     def _check_shared_pattern(self) -> None:
         P = self._op_A.pattern
