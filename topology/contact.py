@@ -30,8 +30,8 @@ switches; ``max_iterations`` bounds it and :class:`ContactDidNotSettle` is raise
 still changes. The two criteria are not complementary at the stiffness jump (a dry cell just
 ahead of an open tip is pulled open while stiff and pushed shut while soft), so a cell that has
 switched twice within one update is left **closed** — the contact keeps carrying compression,
-the conservative state — until the next coupling step, or until a nucleation lands within
-``release_radius`` (4 δ) of it; each cell then switches at most three times per hold.
+the conservative state — until the next update (the next coupling step or nucleation); each
+cell then switches at most three times.
 
 Because the stress across the band includes the poroelastic stress of the pressurised matrix
 around it, the opening pressure is −σ_t,nn, not −σ0,nn: a confined pressurised region is more
@@ -187,16 +187,10 @@ class ContactRule:
     #: D_T for an inclusion that sheds σ0 (ζ = ρ0), as the open cells it would become; False:
     #: seed eq. (39), the inclusion keeps σ0 (ζ = 1)
     inclusion_sheds_insitu: bool = True
-    #: a cell held closed (it switched twice) stays held through the nucleations of the same
-    #: coupling step unless one lands within this distance [m]; None: 4 δ, where the stress
-    #: change of a new inclusion of diameter ~δ has decayed to a few per cent ((δ/2r)²)
-    release_radius: float | None = None
 
     def __post_init__(self) -> None:
         if self.radius is not None and not (np.isfinite(self.radius) and self.radius > 0):
             raise ValueError(f"topology.contact.radius = {self.radius!r}: must be finite and > 0")
-        if self.release_radius is not None and not (np.isfinite(self.release_radius) and self.release_radius > 0):
-            raise ValueError(f"topology.contact.release_radius = {self.release_radius!r}: must be finite and > 0")
         if self.max_iterations < 1:
             raise ValueError(f"topology.contact.max_iterations = {self.max_iterations!r}: must be >= 1")
 
@@ -257,40 +251,14 @@ class ContactRule:
         return max_principal(sig) + (1.0 - mat.alpha) * p_cell < 0.0
 
     # -- the iteration ---------------------------------------------------------------------
-    def _held(self, controller: Any, near: NDArray[np.bool_] | None) -> NDArray[np.bool_]:
-        """Cells held closed at the start of an update: none for a new coupling step
-        (``near`` None); else those of the last update, less the ones within
-        :attr:`release_radius` of the new inclusions ``near``."""
-        n = controller.simulation.domain.n_cells
-        held = getattr(controller, "_contact_held", None)
-        if near is None or held is None or held.shape != (n,):
-            return np.zeros(n, dtype=bool)
-        held = held.copy()
-        if np.any(near) and np.any(held):
-            c = controller.simulation.domain.centroids
-            r = self.release_radius if self.release_radius is not None else 4.0 * controller.settings.delta
-            idx = np.flatnonzero(held)
-            dist, _ = cKDTree(c[np.asarray(near, bool)]).query(c[idx], k=1, distance_upper_bound=r)
-            held[idx[dist <= r]] = False
-        return held
-
-    def update(self, controller: Any, near: NDArray[np.bool_] | None = None) -> int:
+    def update(self, controller: Any) -> int:
         """Switch cells and re-solve at frozen pressure until the open set is stable.
-
-        ``near``: the cells just nucleated (or an empty mask after a refinement), within the
-        coupling step whose first update had ``near`` None. A cell that switched twice is held
-        closed (see the module docstring); it stays held through later updates of the same
-        step unless an inclusion lands within :attr:`release_radius`, since the cells that
-        flip-flop at the stiffness jump far from the new inclusion would only repeat their two
-        switches (measured in §6.2 case 1: about 500 such cells along a 1 m crack, 10-13
-        re-solves per nucleation). The hold lives on the controller for one ``after_step``
-        (``_contact_held``) and is reset at the next step's first update.
 
         Returns the number of re-solves (0: nothing switched). Raises
         :class:`ContactDidNotSettle` after ``max_iterations`` re-solves that still switch cells.
         """
         rho0 = controller.settings.rho0
-        switches = np.where(self._held(controller, near), 2, 0).astype(np.int64)
+        switches = np.zeros(controller.simulation.domain.n_cells, dtype=np.int64)
         counts: list[int] = []
         for it in range(self.max_iterations + 1):
             sim = controller.simulation
@@ -299,7 +267,6 @@ class ContactRule:
             switches += want != now
             counts.append(int(np.count_nonzero(want != now)))
             if np.array_equal(want, now):
-                controller._contact_held = switches >= 2
                 if it:
                     controller._update_flow_reference()
                 return it

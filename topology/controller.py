@@ -865,7 +865,7 @@ class TopologyController:
         sim.set_cell_inputs(**{k: v for k, v in inputs.items() if self._accepts(k)})
         self._resolve_mechanics()
         if self.contact is not None:
-            self.contact.update(self, near=omega)
+            self.contact.update(self)
         cells = np.flatnonzero(omega)
         ev = NucleationEvent(time=float(sim.time), pressure=self._well_pressure(sim.time), cells=cells,
                              centroids=sim.domain.centroids[cells], area=float(sim.domain.areas[cells].sum()),
@@ -919,9 +919,6 @@ class TopologyController:
         old_mesh = self.simulation.domain.mesh
         self._damage = self._damage[parent]
         self._initial = self._initial[parent]
-        held = getattr(self, "_contact_held", None)  # contact holds of this step (old mesh)
-        if held is not None and held.shape == (old_mesh.t.shape[1],):
-            self._contact_held = held[parent]
         if self._insitu is not None:
             self._insitu = self._insitu[parent]
         for key in ("strain", "pressure"):
@@ -937,7 +934,7 @@ class TopologyController:
         self._mesh_changed = True
         self.refinements += 1
         if self.contact is not None:
-            self.contact.update(self, near=np.zeros(parent.size, dtype=bool))  # holds kept
+            self.contact.update(self)
         self._log(f"topology: refined to {self.simulation.domain.n_cells} cells")
 
     @property
