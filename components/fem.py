@@ -483,19 +483,6 @@ class FixedPattern:
         self.pattern = S
         self._keys: NDArray[np.int64] | None = None
 
-    @classmethod
-    def structural(cls, left: sp.spmatrix, parts: list[sp.spmatrix], right: sp.spmatrix) -> FixedPattern:
-        """Pattern of ``left @ (Σ parts) @ right`` for all coefficients (absolute values: no cancellation)."""
-        def ones(a: sp.spmatrix) -> sp.csr_matrix:
-            a = sp.csr_matrix(a, copy=True)
-            a.data = np.ones(a.nnz)
-            return a
-
-        mid = ones(parts[0])
-        for a in parts[1:]:
-            mid = mid + ones(a)
-        return cls(ones(left) @ mid @ ones(right))
-
     def _entry_keys(self, A: sp.csc_matrix) -> NDArray[np.int64]:
         cols = np.repeat(np.arange(A.shape[1], dtype=np.int64), np.diff(A.indptr))
         return cols * A.shape[0] + A.indices
