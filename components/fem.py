@@ -359,6 +359,11 @@ def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None
     block, rows = _touched_block(delta, order)
     if rows.size == 0:
         return sp.csc_matrix((n, 0)), 1
+    return _definite_split(block, rows, n, rank_tol=rank_tol)
+
+
+def _definite_split(block, rows, n, *, rank_tol) -> tuple[sp.csc_matrix, int] | None:
+    """(C, sign) of a semidefinite dense block (sign from its trace), or None."""
     sign = -1 if np.diag(block).sum() < 0 else 1
     out = _pivot_free_ldl(sign * block, rows, n, signed=False, rank_tol=rank_tol)
     return None if out is None else (out[0], sign)
@@ -430,10 +435,9 @@ def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
         if pos_order is not None:
             idx = idx[np.argsort(pos_order[idx], kind="stable")]
         block, rows = small[idx][:, idx].toarray(), u[idx]
-        sign = -1 if np.diag(block).sum() < 0 else 1
-        one = _pivot_free_ldl(sign * block, rows, n, signed=False, rank_tol=rank_tol)
+        one = _definite_split(block, rows, n, rank_tol=rank_tol)
         if one is not None:
-            parts[sign].append(one[0])
+            parts[one[1]].append(one[0])
             continue
         two = _signed_split(block, rows, n, rank_tol=rank_tol)  # cells switching both ways
         if two is None:
@@ -467,8 +471,9 @@ class FixedPattern:
     matrix depends on its coefficients: where two cells of equal stiffness cancel an entry and
     one of them is damaged, the entry appears. A refactorisation on a changed pattern repeats
     the symbolic analysis (the ordering): 0.10 s against 0.036 s numeric-only for 2e4 unknowns
-    in the §6.2 contact iterations. Embedding every matrix in the structural pattern keeps the
-    analysis, and the pattern (hence the ordering and the rounding) depends on the mesh only.
+    in the §6.2 contact iterations. The mechanics builds its reduced stiffness on the fixed
+    pattern of :func:`congruent_cellwise` directly; this class embeds the one matrix that still
+    comes from sparse sums and products (with the undrained split's term) in that pattern.
 
     >>> S = FixedPattern(sp.csc_matrix(np.ones((2, 2))))
     >>> S.embed(sp.csc_matrix(np.diag([1.0, 2.0]))).nnz

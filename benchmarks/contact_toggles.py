@@ -1,0 +1,124 @@
+"""How the §6.2 contact iterations toggle cells: per re-solve, and per factor refresh.
+
+Usage::
+
+    python benchmarks/contact_toggles.py [--scene stratified_case1] [--steps 61] [--from-step 58]
+                                         [--json docs/contact-toggles.json]
+
+Runs the runner's loop (as ``benchmarks/paper_scenes.py``) and, from ``--from-step`` on (1-based
+steps after it), records for every contact update that follows a nucleation the cells switched
+by each re-solve (how many, how many of them open, and their median and 90th-percentile distance
+to the new inclusion in units of δ), and for every mechanics factor refresh the rows its matrix
+change touches; per step it prints the events, the refreshes, the percentiles of the rows
+touched and the process-wide refactorisation reasons of :func:`components.fem.factorization_counts`.
+Instrumentation only: it wraps ``ContactRule.update``/``inputs`` and ``Factorization.refreshed``
+and changes nothing they compute.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--scene", default="stratified_case1")
+    ap.add_argument("--steps", type=int, default=61)
+    ap.add_argument("--from-step", type=int, default=58, help="first recorded step (1-based)")
+    ap.add_argument("--json", type=Path, default=None, help="also write the records here")
+    a = ap.parse_args(argv)
+    if a.steps < 1 or not (1 <= a.from_step <= a.steps):
+        ap.error(f"--steps {a.steps!r} / --from-step {a.from_step!r}: need 1 <= from-step <= steps")
+    import components.fem as fem
+    import topology
+    import topology.contact as tc
+    from coupler.build import build_simulation
+    from coupler.scene import load_scene
+
+    rec: dict = {"on": False, "ctl": None, "near": None, "switches": [], "rows": []}
+    orig_update, orig_inputs, orig_refreshed = tc.ContactRule.update, tc.ContactRule.inputs, fem.Factorization.refreshed
+
+    def inputs(open_cells, **kw):
+        ctl, near = rec["ctl"], rec["near"]
+        if rec["on"] and ctl is not None and near is not None and near.any():
+            now = tc.ContactRule.open_set(ctl._damage, ctl.simulation)
+            sw = np.flatnonzero(open_cells != now)
+            if sw.size:
+                c = ctl.simulation.domain.centroids
+                dist = cKDTree(c[near]).query(c[sw])[0] / ctl.settings.delta
+                rec["switches"][-1].append({"switched": int(sw.size), "opened": int((open_cells & ~now).sum()),
+                                            "median_distance_delta": float(np.median(dist)),
+                                            "p90_distance_delta": float(np.percentile(dist, 90))})
+        return orig_inputs(open_cells, **kw)
+
+    def update(self, controller, *args, **kw):
+        rec["ctl"] = controller
+        if rec["on"]:
+            rec["switches"].append([])
+        return orig_update(self, controller, *args, **kw)
+
+    def refreshed(self, A, **kw):
+        if rec["on"] and self.updatable and A.shape == self.shape:
+            rec["rows"].append(int(np.unique(fem._change(self._A, fem.sp.csc_matrix(A)).row).size))
+        return orig_refreshed(self, A, **kw)
+
+    tc.ContactRule.update = update
+    tc.ContactRule.inputs = staticmethod(inputs)
+    fem.Factorization.refreshed = refreshed
+
+    scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])
+    ctl = topology.build_controller(scene, build_simulation(scene))
+    orig_nucleate = ctl._nucleate
+
+    def nucleate(omega, *args, **kw):
+        rec["near"] = omega
+        try:
+            return orig_nucleate(omega, *args, **kw)
+        finally:
+            rec["near"] = None
+
+    ctl._nucleate = nucleate
+    sim = ctl.simulation
+    steps = []
+    for k in range(1, a.steps + 1):
+        rec["on"] = k >= a.from_step
+        rec["switches"], rec["rows"] = [], []
+        c0 = time.process_time()
+        report = sim.step(scene.time.dt)
+        ctl.after_step(sim, report)
+        sim = ctl.simulation
+        if not rec["on"]:
+            continue
+        rows = np.array(rec["rows"])
+        after_nucleation = [s for s in rec["switches"] if s]
+        row = {"step": k, "events": len(ctl.events), "cells": sim.domain.n_cells,
+               "cpu_s": time.process_time() - c0, "refreshes": int(rows.size),
+               "rows_touched_p50_p90_p99": np.percentile(rows, [50, 90, 99]).tolist() if rows.size else None,
+               "rows_touched_over_600": int((rows > 600).sum()), "counts": fem.factorization_counts(),
+               "resolves_per_nucleation_update": [len(s) for s in after_nucleation],
+               "first_resolves": [s[:3] for s in after_nucleation]}
+        steps.append(row)
+        print(json.dumps({k: v for k, v in row.items() if k != "first_resolves"}), flush=True)
+    first = [r for s in steps for upd in s["first_resolves"] for r in upd[:1]]
+    if first:
+        sw = np.array([r["switched"] for r in first])
+        md = np.array([r["median_distance_delta"] for r in first])
+        print(f"first re-solve after a nucleation: median {np.median(sw):.0f} cells switched "
+              f"(median of their median distance to the inclusion {np.median(md):.2f} δ)")
+    if a.json is not None:
+        a.json.write_text(json.dumps({"scene": a.scene, "steps": steps}, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
