@@ -63,7 +63,7 @@ of the damaged centroids within ``radius`` of the cell (default 1.5 δ).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -92,8 +92,15 @@ def _insitu(controller: Any) -> Array:
     return s0 if s0 is not None else np.zeros((controller.simulation.domain.n_cells, 4))
 
 
-def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool_], radius: float) -> Array:
+def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool_], radius: float, *,
+                 previous: tuple[NDArray[np.bool_], Array] | None = None) -> Array:
     """Unit normal of the damaged band at every damaged cell (zero rows for intact cells).
+
+    The normal of a damaged cell is the least-spread direction of the area-weighted damaged
+    centroids within ``radius`` of it (itself included). ``previous`` = (damage, normals) of an
+    earlier call on the same mesh: only the cells whose neighbourhood changed (damaged cells
+    within ``radius`` of a cell that changed) are recomputed. Each neighbourhood is summed in
+    ascending cell order in both passes, so the result is bit for bit that of a full pass.
 
     Examples
     --------
@@ -105,21 +112,56 @@ def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool
     """
     c = np.asarray(centroids, dtype=float)
     w = np.asarray(areas, dtype=float)
+    damage = np.asarray(damage, dtype=bool)
     idx = np.flatnonzero(damage)
-    out = np.zeros((c.shape[0], 2))
     if idx.size == 0:
-        return out
-    pts, wts = c[idx], w[idx]
-    # every damaged cell with its neighbours within the radius (itself included), as the
-    # directed pairs (i, j); the weighted covariance about the neighbourhood's mean is formed
-    # from the offsets q_j − q_i, which keeps it free of cancellation far from the origin
-    pairs = cKDTree(pts).query_pairs(r=radius, output_type="ndarray")
-    own = np.arange(idx.size)
-    i = np.concatenate([pairs[:, 0], pairs[:, 1], own])
-    j = np.concatenate([pairs[:, 1], pairs[:, 0], own])
-    d = pts[j] - pts[i]
-    wj = wts[j]
+        return np.zeros((c.shape[0], 2))
+    pts = c[idx]
+    tree = cKDTree(pts)
+    if previous is None:
+        out = np.zeros((c.shape[0], 2))
+        rows, i, j = _all_neighbourhoods(tree, idx.size, radius)
+    else:
+        out = np.array(previous[1], dtype=float, copy=True)
+        out[~damage] = 0.0
+        changed = np.flatnonzero(np.asarray(previous[0], bool) != damage)
+        rows = np.unique(_pairs_within(cKDTree(c[changed]), tree, radius)[1])  # damaged cells near a change
+        if rows.size == 0:
+            return out
+        i, j = _pairs_within(cKDTree(pts[rows]), tree, radius)
+    # each neighbourhood in ascending cell order, so the sums are the same either way (a sort
+    # of the unique keys i·m + j, several times cheaper than a lexsort of the pairs)
     m = idx.size
+    key = np.sort(i.astype(np.int64) * m + j)
+    i, j = np.divmod(key, m)
+    out[idx[rows]] = _covariance_normals(pts, w[idx], rows, i, j)
+    return out
+
+
+def _all_neighbourhoods(tree: cKDTree, m: int, radius: float) -> tuple[NDArray[np.intp], ...]:
+    """(rows, i, j) for every point: the directed pairs within ``radius``, each point with itself."""
+    pairs = tree.query_pairs(r=radius, output_type="ndarray")
+    own = np.arange(m)
+    return own, np.concatenate([pairs[:, 0], pairs[:, 1], own]), np.concatenate([pairs[:, 1], pairs[:, 0], own])
+
+
+def _pairs_within(a: cKDTree, b: cKDTree, radius: float) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+    """(i, j): every point i of ``a`` with every point j of ``b`` within ``radius`` of it."""
+    d = a.sparse_distance_matrix(b, radius, output_type="ndarray")
+    return d["i"].astype(np.intp), d["j"].astype(np.intp)
+
+
+def _covariance_normals(pts: Array, wts: Array, rows: NDArray[np.intp], i: NDArray[np.intp],
+                        j: NDArray[np.intp]) -> Array:
+    """Least-spread unit direction of each neighbourhood: entry k adds point ``j[k]`` to row
+    ``i[k]``, the neighbourhood of point ``rows[i[k]]``.
+
+    The weighted covariance about the neighbourhood's mean is formed from the offsets
+    q_j − q_row, which keeps it free of cancellation far from the origin.
+    """
+    m = rows.size
+    d = pts[j] - pts[rows[i]]
+    wj = wts[j]
 
     def total(v: Array) -> Array:
         return np.bincount(i, weights=v, minlength=m)
@@ -130,8 +172,7 @@ def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool
     cov[:, 0, 0] = total(wj * d[:, 0] ** 2) - s0 * s1[:, 0] ** 2
     cov[:, 1, 1] = total(wj * d[:, 1] ** 2) - s0 * s1[:, 1] ** 2
     cov[:, 0, 1] = cov[:, 1, 0] = total(wj * d[:, 0] * d[:, 1]) - s0 * s1[:, 0] * s1[:, 1]
-    out[idx] = np.linalg.eigh(cov)[1][:, :, 0]
-    return out
+    return np.linalg.eigh(cov)[1][:, :, 0]
 
 
 def effective_stress(strain: ArrayLike, *, lam: ArrayLike, mu: ArrayLike, insitu_stress: ArrayLike) -> Array:
@@ -187,6 +228,8 @@ class ContactRule:
     #: D_T for an inclusion that sheds σ0 (ζ = ρ0), as the open cells it would become; False:
     #: seed eq. (39), the inclusion keeps σ0 (ζ = 1)
     inclusion_sheds_insitu: bool = True
+    #: the last band normals, (domain, damage, normals, radius): a cache, not a parameter
+    _normals: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if self.radius is not None and not (np.isfinite(self.radius) and self.radius > 0):
@@ -233,14 +276,18 @@ class ContactRule:
 
     def normals(self, controller: Any) -> Array:
         """:func:`band_normals` of the controller's damage, computed once per damage mask and
-        mesh: the contact iterations of one update re-read them with the damage unchanged."""
+        mesh (the contact iterations of one update re-read them with the damage unchanged), and
+        after a nucleation on the same mesh only around the new cells."""
         dom, dmg = controller.simulation.domain, controller._damage
-        cached = getattr(controller, "_contact_normals", None)
-        if cached is not None and cached[0] is dom and np.array_equal(cached[1], dmg):
-            return cached[2]
         radius = self.radius if self.radius is not None else 1.5 * controller.settings.delta
-        n = band_normals(dom.centroids, controller._areas(), dmg, radius)
-        controller._contact_normals = (dom, dmg.copy(), n)
+        cached = self._normals.get("last")
+        previous = None
+        if cached is not None and cached[0] is dom and cached[3] == radius:
+            if np.array_equal(cached[1], dmg):
+                return cached[2]
+            previous = cached[1:3]  # the same mesh: recompute only around the cells that changed
+        n = band_normals(dom.centroids, controller._areas(), dmg, radius, previous=previous)
+        self._normals["last"] = (dom, dmg.copy(), n, radius)
         return n
 
     def stays_closed(self, controller: Any, strain: Array, p_cell: Array) -> NDArray[np.bool_]:

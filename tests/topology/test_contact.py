@@ -276,6 +276,33 @@ def test_band_normals_equal_the_covariance_of_each_neighbourhood():
     assert np.median(np.abs(n[idx[idx < 400]] @ t)) < 0.2
 
 
+def test_band_normals_after_a_change_equal_a_full_pass_bit_for_bit():
+    # grow a damaged band cell by cell groups (as nucleations do), then shrink it once (a rollback):
+    # the incremental pass must give exactly the full pass, as the contact iteration's open/closed
+    # decisions compare normal stresses with 0 and must not depend on how the normals were cached
+    rng = np.random.default_rng(11)
+    cloud = rng.uniform([0.0, 0.0], [2.0, 1.0], (3000, 2))
+    areas = rng.uniform(0.5, 1.5, len(cloud))
+    r = 0.06
+    damage = np.abs(cloud[:, 1] - 0.5 - 0.2 * cloud[:, 0]) < 0.03
+    prev = (damage.copy(), band_normals(cloud, areas, damage, r))
+    masks = []
+    for _ in range(5):
+        seed = cloud[rng.integers(len(cloud))]
+        damage = damage | (np.linalg.norm(cloud - seed, axis=1) < 0.05)
+        masks.append(damage.copy())
+    masks.append(masks[1])  # fewer damaged cells than the last mask
+    masks.append(masks[-1])  # no change at all
+    for mask in masks:
+        full = band_normals(cloud, areas, mask, r)
+        inc = band_normals(cloud, areas, mask, r, previous=prev)
+        assert np.array_equal(inc, full)
+        assert np.all(full[~mask] == 0.0)
+        # unit vectors from LAPACK's 2×2 eigensolver, to rounding
+        assert np.all(np.abs(np.linalg.norm(full[mask], axis=1) - 1.0) < 1e-12)
+        prev = (mask.copy(), inc)
+
+
 @pytest.mark.parametrize(("kw", "match"), [({"radius": 0.0}, "radius = 0.0"),
                                            ({"max_iterations": 0}, "max_iterations = 0")])
 def test_contact_rule_rejects_bad_settings(kw, match):
