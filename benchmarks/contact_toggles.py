@@ -10,7 +10,10 @@ steps after it), records for every contact update that follows a nucleation the 
 by each re-solve (how many, how many of them open, and their median and 90th-percentile distance
 to the new inclusion in units of δ), and for every mechanics factor refresh the rows its matrix
 change touches; per step it prints the events, the refreshes, the percentiles of the rows
-touched and the process-wide refactorisation reasons of :func:`components.fem.factorization_counts`.
+touched and the process-wide refactorisation reasons of :func:`components.fem.factorization_counts`;
+for every contact update (``exits``) the open cells it settled on and how many damaged cells
+the criteria would still switch without the rule's two-switch limit (a settled set that the
+criteria themselves accept has none).
 Instrumentation only: it wraps ``ContactRule.update``/``inputs`` and ``Factorization.refreshed``
 and changes nothing they compute.
 """
@@ -45,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     from coupler.build import build_simulation
     from coupler.scene import load_scene
 
-    rec: dict = {"on": False, "ctl": None, "near": None, "switches": [], "rows": []}
+    rec: dict = {"on": False, "ctl": None, "near": None, "switches": [], "rows": [], "exits": []}
     orig_update, orig_inputs, orig_refreshed = tc.ContactRule.update, tc.ContactRule.inputs, fem.Factorization.refreshed
 
     def inputs(open_cells, **kw):
@@ -65,7 +68,13 @@ def main(argv: list[str] | None = None) -> int:
         rec["ctl"] = controller
         if rec["on"]:
             rec["switches"].append([])
-        return orig_update(self, controller, *args, **kw)
+        out = orig_update(self, controller, *args, **kw)
+        if rec["on"]:  # the settled open set against what the criteria ask without the two-switch limit
+            now = tc.ContactRule.open_set(controller._damage, controller.simulation)
+            want = self.wanted_open(controller)
+            rec["exits"].append({"resolves": int(out), "open": int(now.sum()),
+                                 "want_open": int((want & ~now).sum()), "want_closed": int((now & ~want).sum())})
+        return out
 
     def refreshed(self, A, **kw):
         if rec["on"] and self.updatable and A.shape == self.shape:
@@ -92,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     steps = []
     for k in range(1, a.steps + 1):
         rec["on"] = k >= a.from_step
-        rec["switches"], rec["rows"] = [], []
+        rec["switches"], rec["rows"], rec["exits"] = [], [], []
         c0 = time.process_time()
         report = sim.step(scene.time.dt)
         ctl.after_step(sim, report)
@@ -106,15 +115,22 @@ def main(argv: list[str] | None = None) -> int:
                "rows_touched_p50_p90_p99": np.percentile(rows, [50, 90, 99]).tolist() if rows.size else None,
                "rows_touched_over_600": int((rows > 600).sum()), "counts": fem.factorization_counts(),
                "resolves_per_nucleation_update": [len(s) for s in after_nucleation],
+               "exits": rec["exits"],
                "first_resolves": [s[:3] for s in after_nucleation]}
         steps.append(row)
-        print(json.dumps({k: v for k, v in row.items() if k != "first_resolves"}), flush=True)
+        print(json.dumps({k: v for k, v in row.items() if k not in ("first_resolves", "exits")}), flush=True)
     first = [r for s in steps for upd in s["first_resolves"] for r in upd[:1]]
     if first:
         sw = np.array([r["switched"] for r in first])
         md = np.array([r["median_distance_delta"] for r in first])
         print(f"first re-solve after a nucleation: median {np.median(sw):.0f} cells switched "
               f"(median of their median distance to the inclusion {np.median(md):.2f} δ)")
+    exits = [e for s in steps for e in s["exits"]]
+    if exits:
+        bad = [e["want_open"] + e["want_closed"] for e in exits]
+        print(f"contact updates: {len(exits)}; settled with cells whose criterion still asks to switch "
+              f"(held by the two-switch limit): {sum(b > 0 for b in bad)}, median {np.median(bad):.0f}, "
+              f"max {max(bad)} cells (of a median {np.median([e['open'] for e in exits]):.0f} open)")
     if a.json is not None:
         a.json.write_text(json.dumps({"scene": a.scene, "steps": steps}, indent=1) + "\n")
     return 0
