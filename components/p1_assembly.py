@@ -56,6 +56,8 @@ __all__ = [
     "mass_operator",
     "p1_components",
     "p1_mesh",
+    "reduced_biot_operator",
+    "reduced_elasticity_operator",
     "strain_operators",
 ]
 
@@ -102,18 +104,23 @@ class EntryLayout:
 
     @classmethod
     def of(cls, slots: Index, nnz: int) -> EntryLayout:
-        """Layout of the entries with slots ``slots`` (n_cells, k) in a pattern of ``nnz`` entries."""
+        """Layout of the entries with slots ``slots`` (n_cells, k) in a pattern of ``nnz`` entries;
+        entries with a negative slot are left out (rows a selection drops)."""
         nt, k = slots.shape
-        n = nt * k
-        if nnz >= 2**31 or n >= 2**31:
-            raise ValueError(f"EntryLayout: {n} entries in {nnz} slots exceed 32-bit CSR indices")
+        if nnz >= 2**31 or nt * k >= 2**31:
+            raise ValueError(f"EntryLayout: {nt * k} entries in {nnz} slots exceed 32-bit CSR indices")
         rows = slots.reshape(-1).astype(np.int32, copy=False)
         cells = np.repeat(np.arange(nt, dtype=np.int32), k)
+        position = np.arange(nt * k, dtype=np.int32)
+        kept = rows >= 0
+        if not kept.all():
+            rows, cells, position = rows[kept], cells[kept], position[kept]
+        n = rows.size
         indptr = np.empty(nnz + 1, dtype=np.int32)
         indices = np.empty(n, dtype=np.int32)
         origin = np.empty(n, dtype=np.int32)
         # a stable counting sort by slot: entries walked cell by cell stay sorted by cell
-        _sparsetools.coo_tocsr(nnz, nt, n, rows, cells, np.arange(n, dtype=np.int32), indptr, indices, origin)
+        _sparsetools.coo_tocsr(nnz, nt, n, rows, cells, position, indptr, indices, origin)
         return cls(indptr=indptr, indices=indices, origin=origin, shape=(nnz, nt))
 
     def weights(self, values: Array) -> sp.csr_matrix:
@@ -324,30 +331,109 @@ def cell_mean_mass_operator(mesh) -> CellwiseMatrix:
     return _operator(m.pattern, m.slot, (m.areas / 9.0)[:, None, None])
 
 
-def elasticity_operators(mesh) -> tuple[CellwiseMatrix, CellwiseMatrix]:
-    """(λ-part ∫ div u div v, μ-part ∫ 2ε(u):ε(v)) on vector P1, unit coefficients, one structure."""
-    m = p1_mesh(mesh)
+def _elasticity_entries(m: P1Mesh, lam: Array | None = None,
+                        mu: Array | None = None) -> tuple[sp.csr_matrix, Index, Array, Array | None]:
+    """Pattern, slots (cells, 36) and the λ- and μ-part entries (cells, 36) of vector P1; with
+    per-cell scales ``lam`` and ``mu``, the one array (0 + λ_T a) + μ_T b instead (and None), in
+    place, by the same products and sums as scaling a and b and adding them to zeros."""
     pattern, slots = block_slots(m, 2, 2)
     nt = m.n_cells
-    layout = EntryLayout.of(slots.reshape(nt, 36), pattern.nnz)
     g, area = m.grads, m.areas[:, None, None, None, None]
     gi = g[:, :, :, None, None]  # g_i[c] at [cell, i, c, ·, ·]
-    lam = (area * gi) * g[:, None, None, :, :]  # |T| g_i[c] g_j[d]
-    mu = (area * g[:, :, None, None, :]) * g.transpose(0, 2, 1)[:, None, :, :, None]  # |T| g_i[d] g_j[c]
+    a = (area * gi) * g[:, None, None, :, :]  # |T| g_i[c] g_j[d]
+    if lam is not None:
+        a *= lam[:, None, None, None, None]
+        a += 0.0
+    b = (area * g[:, :, None, None, :]) * g.transpose(0, 2, 1)[:, None, :, :, None]  # |T| g_i[d] g_j[c]
     gx, gy = g[:, :, 0], g[:, :, 1]
     dots = area[:, :, 0, :, 0] * (gx[:, :, None] * gx[:, None, :] + gy[:, :, None] * gy[:, None, :])  # |T| g_i·g_j
     for c in range(2):
-        mu[:, :, c, :, c] += dots
+        b[:, :, c, :, c] += dots
+    if mu is None:
+        return pattern, slots.reshape(nt, 36), a.reshape(nt, 36), b.reshape(nt, 36)
+    b *= mu[:, None, None, None, None]
+    a += b
+    return pattern, slots.reshape(nt, 36), a.reshape(nt, 36), None
+
+
+def elasticity_operators(mesh) -> tuple[CellwiseMatrix, CellwiseMatrix]:
+    """(λ-part ∫ div u div v, μ-part ∫ 2ε(u):ε(v)) on vector P1, unit coefficients, one structure."""
+    pattern, slots, lam, mu = _elasticity_entries(p1_mesh(mesh))
+    layout = EntryLayout.of(slots, pattern.nnz)
     # λ and μ parts: one pattern object and one weights structure
     return (CellwiseMatrix(pattern=pattern, weights=layout.weights(lam)),
             CellwiseMatrix(pattern=pattern, weights=layout.weights(mu)))
 
 
+def _biot_entries(m: P1Mesh) -> tuple[sp.csr_matrix, Index, Array]:
+    """Pattern, slots (cells, 6) and entries (cells, 6) of the vector P1 × P1 Biot operator."""
+    pattern, slots = block_slots(m, 2, 1)
+    nt = m.n_cells
+    values = np.broadcast_to((m.areas[:, None, None] / 3.0 * m.grads)[:, :, :, None, None], slots.shape)
+    return pattern, slots.reshape(nt, -1), values.reshape(nt, -1)
+
+
 def biot_operator(mesh) -> CellwiseMatrix:
     """``Σ_T α_T ∫_T p div v`` (rows vector P1 test dofs, columns P1 pressure): |T| g_i[c]/3."""
+    pattern, slots, values = _biot_entries(p1_mesh(mesh))
+    return _operator(pattern, slots, values)
+
+
+def _monotone_selection(reduce: Index) -> bool:
+    """True if ``reduce`` (full dof → reduced dof, −1 dropped) keeps distinct dofs in their order."""
+    kept = reduce[reduce >= 0]
+    return bool(np.all(np.diff(kept) > 0))
+
+
+def _selected_operator(pattern: sp.csr_matrix, slots: Index, values: Array, row_reduce: Index,
+                       col_reduce: Index, shape: tuple[int, int]) -> CellwiseMatrix:
+    """The operator of the entries (rows, columns) of ``pattern`` that both selections keep,
+    renumbered, from the element ``values`` (cells, k) on ``slots`` (cells, k); the selections
+    keep their order (:func:`_monotone_selection`)."""
+    n = pattern.shape[0]
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(pattern.indptr))
+    ri, rj = row_reduce[rows], col_reduce[pattern.indices]
+    keep = np.flatnonzero((ri >= 0) & (rj >= 0))
+    # as components.fem._selected_rows lays out the reduced pattern (same dtypes)
+    rows_red, cols_red = ri[keep], rj[keep]
+    indptr = np.concatenate([[0], np.cumsum(np.bincount(rows_red, minlength=shape[0]))])
+    reduced = sp.csr_matrix((np.ones(keep.size), cols_red, indptr), shape=shape)
+    renumber = np.full(pattern.nnz, -1, dtype=np.int32)
+    renumber[keep] = np.arange(keep.size, dtype=np.int32)
+    layout = EntryLayout.of(renumber[slots], keep.size)
+    return CellwiseMatrix(pattern=reduced, weights=layout.weights(values))
+
+
+def reduced_elasticity_operator(mesh, lam: Array, mu: Array, reduce: Index, n_red: int) -> CellwiseMatrix | None:
+    """``components.fem.congruent_cellwise([(λ-part, lam), (μ-part, mu)], reduce, n_red)``
+    without the two full operators: the same pattern and weights bit for bit, from the entries
+    combined per cell (λ_T a + μ_T b, the products and the sum that function forms entry by
+    entry) and gathered once into the kept rows; None unless ``reduce`` only drops dofs and
+    keeps their order (no rigid plate), where that function takes the same row selection.
+
+    ``lam``, ``mu``: per-cell scales (material constants).
+    """
+    reduce = np.asarray(reduce, dtype=np.int64)
+    if not _monotone_selection(reduce):
+        return None
+    # (0 + λa) + μb: the accumulation from zeros of congruent_cellwise, signed zeros included
+    pattern, slots, values, _ = _elasticity_entries(p1_mesh(mesh), np.asarray(lam, dtype=float),
+                                                    np.asarray(mu, dtype=float))
+    return _selected_operator(pattern, slots, values, reduce, reduce, (n_red, n_red))
+
+
+def reduced_biot_operator(mesh, reduce: Index, n_red: int) -> CellwiseMatrix | None:
+    """``congruent_cellwise([(biot_operator(mesh), 1)], reduce, n_red, col_reduce=identity)``
+    (TᵀB with unit α) bit for bit without the full operator; None as for
+    :func:`reduced_elasticity_operator`."""
+    reduce = np.asarray(reduce, dtype=np.int64)
+    if not _monotone_selection(reduce):
+        return None
     m = p1_mesh(mesh)
-    pattern, slots = block_slots(m, 2, 1)
-    return _operator(pattern, slots, (m.areas[:, None, None] / 3.0 * m.grads)[:, :, :, None, None])
+    pattern, slots, values = _biot_entries(m)
+    values = values * 1.0 + 0.0  # the unit scale and the accumulation from zeros, as there
+    n_p = m.n_nodes
+    return _selected_operator(pattern, slots, values, reduce, np.arange(n_p, dtype=np.int64), (n_red, n_p))
 
 
 def strain_operators(mesh) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]:

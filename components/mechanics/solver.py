@@ -26,13 +26,18 @@ An optional *undrained-split* term ``∫ L_m (div u − ε_v^k) div η`` (input
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
+from types import SimpleNamespace
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 from skfem import Basis, ElementTriP1, ElementTriP2, ElementVector, FacetBasis
+from skfem.assembly import Dofs
 
+from .. import p1_assembly
 from ..fem import (
+    CellwiseMatrix,
     Factorization,
     FixedPattern,
     cell_average_operator,
@@ -157,15 +162,20 @@ class MechanicsSolver(ComponentBase):
     def _assemble_operators(self) -> None:
         domain, material, params = self.domain, self.material, self.params
         mesh = domain.mesh
-        elem = ElementTriP1() if params.element == "P1" else ElementTriP2()
-        order = 0 if params.element == "P1" else 2
-        self.basis = Basis(mesh, ElementVector(elem), intorder=max(order, 1))
-        self.p_basis = Basis(mesh, ElementTriP1(), quadrature=self.basis.quadrature)
-        self.ndof = self.basis.N
+        self._elem = ElementVector(ElementTriP1() if params.element == "P1" else ElementTriP2())
+        # the dof numbering scikit-fem's Basis would take (Basis(mesh, elem).dofs), without its
+        # quadrature data: vector P1 needs no basis (closed forms), it is built when asked for
+        self._dof_map = Dofs(mesh, self._elem)
+        self.ndof = self._dof_map.N
         self._areas = domain.areas
-        ops = forms.cellwise_operators(self.basis, self.p_basis)  # closed form for P1
-        self._op_lam, self._op_mu, self._op_B = ops.lam, ops.mu, ops.biot
-        self._Dxx, self._Dyy, self._Dxy = ops.strain
+        p1 = self._closed_form_p1()
+        if not p1:  # quadrature of the forms; every operator at once
+            ops = forms.skfem_cellwise_operators(self.basis, self.p_basis)
+            self._op_lam, self._op_mu, self._op_B = ops.lam, ops.mu, ops.biot
+            strain = ops.strain
+        else:  # closed form; the full λ, μ and Biot operators only when asked for (_full_operators)
+            strain = p1_assembly.strain_operators(mesh)
+        self._Dxx, self._Dyy, self._Dxy = strain
         self._Dvol = (self._Dxx + self._Dyy).tocsr()
         self._Pbar = cell_average_operator(mesh)
         s0 = np.asarray(params.insitu_stress, dtype=float)
@@ -173,13 +183,16 @@ class MechanicsSolver(ComponentBase):
         self._build_constraints()
         # the reduced stiffness TᵀKT as one cell-wise operator of ρ on a pattern fixed by the
         # mesh: a damage or contact change is one mat-vec, and refactorisations keep the analysis
-        self._op_Kred = congruent_cellwise([(self._op_lam, material.lam * np.ones(domain.n_cells)),
-                                            (self._op_mu, material.mu * np.ones(domain.n_cells))],
-                                           self._reduce, self._T.shape[1])
-        self._Kpattern = FixedPattern(self._op_Kred.pattern)
-        n_p = self._op_B.pattern.shape[1]
-        self._op_TtB = congruent_cellwise([(self._op_B, np.ones(domain.n_cells))], self._reduce, self._T.shape[1],
-                                          col_reduce=np.arange(n_p), n_red_cols=n_p)
+        nc, n_red = domain.n_cells, self._T.shape[1]
+        lam, mu = material.lam * np.ones(nc), material.mu * np.ones(nc)
+        n_p = domain.n_nodes
+        self._op_Kred = p1_assembly.reduced_elasticity_operator(mesh, lam, mu, self._reduce, n_red) if p1 else None
+        if self._op_Kred is None:
+            self._op_Kred = congruent_cellwise([(self._op_lam, lam), (self._op_mu, mu)], self._reduce, n_red)
+        self._op_TtB = p1_assembly.reduced_biot_operator(mesh, self._reduce, n_red) if p1 else None
+        if self._op_TtB is None:
+            self._op_TtB = congruent_cellwise([(self._op_B, np.ones(nc))], self._reduce, n_red,
+                                              col_reduce=np.arange(n_p), n_red_cols=n_p)
         self._f_traction = self._traction_vector()
         # σ̄ per exchange form: (div u operator, p operator) on the full dofs, and (D T, D u_D) for ũ
         self._stress_forms = {"cell": (self._Dvol, self._Pbar)}
@@ -198,6 +211,48 @@ class MechanicsSolver(ComponentBase):
             volumetric_strain_iterate=np.zeros(self.n_cells),
             prestress_factor=np.ones(self.n_cells),
         )
+
+    def _closed_form_p1(self) -> bool:
+        """True for vector P1 with scikit-fem's standard dof numbering (the closed forms apply)."""
+        if self.params.element != "P1":
+            return False
+        view = SimpleNamespace(elem=self._elem, mesh=self.domain.mesh, element_dofs=self._dof_map.element_dofs)
+        return p1_assembly.p1_components(view) == 2
+
+    @cached_property
+    def basis(self) -> Basis:
+        """scikit-fem's basis of the displacement (built on first use for P1)."""
+        order = 0 if self.params.element == "P1" else 2
+        return Basis(self.domain.mesh, self._elem, intorder=max(order, 1), dofs=self._dof_map)
+
+    @cached_property
+    def p_basis(self) -> Basis:
+        """scikit-fem's P1 pressure basis on the displacement's quadrature (built on first use for P1)."""
+        return Basis(self.domain.mesh, ElementTriP1(), quadrature=self.basis.quadrature)
+
+    @cached_property
+    def _full_operators(self) -> tuple[CellwiseMatrix, CellwiseMatrix, CellwiseMatrix]:
+        """(λ, μ, Biot) cell-wise operators on the full dofs (closed-form P1, built when first used:
+        the full stiffness and the monolithic coupler need them, the mechanics solves do not)."""
+        lam, mu = p1_assembly.elasticity_operators(self.domain.mesh)
+        return lam, mu, p1_assembly.biot_operator(self.domain.mesh)
+
+    @cached_property
+    def _op_lam(self) -> CellwiseMatrix:
+        return self._full_operators[0]
+
+    @cached_property
+    def _op_mu(self) -> CellwiseMatrix:
+        return self._full_operators[1]
+
+    @cached_property
+    def _op_B(self) -> CellwiseMatrix:
+        return self._full_operators[2]
+
+    @cached_property
+    def _Kpattern(self) -> FixedPattern:
+        """The reduced stiffness pattern, for embedding the undrained-split term (built on first use)."""
+        return FixedPattern(self._op_Kred.pattern)
 
     # -- declarations ---------------------------------------------------------------
     def _declare(self) -> list[Variable]:
@@ -244,7 +299,8 @@ class MechanicsSolver(ComponentBase):
 
     # -- constraints and loads -----------------------------------------------------
     def _dofs(self, boundary: str, comp: int) -> NDArray[np.int64]:
-        return self.basis.get_dofs(self.domain._boundary(boundary)).all(f"u^{comp + 1}")
+        # what Basis.get_dofs(facets) returns, from the dof numbering alone
+        return self._dof_map.get_facet_dofs(self.domain._boundary(boundary)).all(f"u^{comp + 1}")
 
     def _build_constraints(self) -> None:
         u_D = np.zeros(self.ndof)
@@ -292,7 +348,7 @@ class MechanicsSolver(ComponentBase):
         f = np.zeros(self.ndof)
         for bc in self.params.boundary_conditions:
             if isinstance(bc, Traction):
-                fb = FacetBasis(self.domain.mesh, self.basis.elem, facets=self.domain._boundary(bc.boundary))
+                fb = FacetBasis(self.domain.mesh, self._elem, facets=self.domain._boundary(bc.boundary))
                 t = np.asarray(bc.traction, dtype=float)
                 tt = np.broadcast_to(t[:, None, None], (2, fb.nelems, fb.X.shape[-1]))
                 f += forms.traction_load.assemble(fb, t=tt)
