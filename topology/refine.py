@@ -287,7 +287,7 @@ def locate_points(mesh: MeshTri, points: Array, *, k: int = 12,
         cells = np.asarray(cells, dtype=np.int64)
         if cells.size == 0:
             return locate_points(mesh, points, k=k)
-        sub = MeshTri(p, t[:, cells], sort_t=False, validate=False)
+        sub = MeshTri(p, np.ascontiguousarray(t[:, cells]), sort_t=False, validate=False)  # as skfem keeps t
         cell, lam = locate_points(sub, points, k=k)
         found = cell >= 0
         cell[found] = cells[cell[found]]
@@ -390,6 +390,23 @@ def rebuild_simulation(sim: Any, *, domain: Domain, material: PoroMaterial, pare
                       schedule=sim.schedule, time=float(time), reports=list(sim.reports))
 
 
+def _coarse_cell_near(centroids: Array, h: Array, pts: Array, *, size: float, trigger: float) -> bool:
+    """True if a cell with longest edge above ``size`` has its centroid within ``trigger`` of ``pts``.
+
+    Only the coarse cells in the bounding box of ``pts`` widened by ``trigger`` (and a relative
+    1e-9, against rounding at the edge) are queried: no other centroid can be that close. At each
+    nucleation of a late §6.1 step this was a KD-tree query of every centroid (3e5 points).
+    """
+    lo, hi = pts.min(axis=0) - trigger * (1 + 1e-9), pts.max(axis=0) + trigger * (1 + 1e-9)
+    x, y = centroids[:, 0], centroids[:, 1]
+    cand = np.flatnonzero((x >= lo[0]) & (x <= hi[0]) & (y >= lo[1]) & (y <= hi[1]))
+    cand = cand[h[cand] > size * (1 + 1e-9)]
+    if cand.size == 0:
+        return False
+    dist, _ = cKDTree(pts).query(centroids[cand], k=1, distance_upper_bound=2.0 * trigger)  # inf beyond
+    return bool(np.any(dist <= trigger))
+
+
 def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult | None:
     """Refine around the cells ``omega`` of ``controller.simulation``; None if nothing changed.
 
@@ -407,8 +424,7 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
         return None
     centroids = dom.centroids
     pts = centroids[omega]
-    dist, _ = cKDTree(pts).query(centroids, k=1, distance_upper_bound=2.0 * trigger)  # inf beyond
-    if not np.any((dist <= trigger) & (dom.h_cells() > size * (1 + 1e-9))):
+    if not _coarse_cell_near(centroids, dom.h_cells(), pts, size=size, trigger=trigger):
         return None
     ahead = rs.ahead if rs.ahead is not None else 10.0 * s.diameter
     behind = centroids[np.asarray(controller._damage, bool) & ~omega]

@@ -8,7 +8,9 @@ subdomains identical) for arbitrary marked sets, including the red-green-blue cl
 that propagate across the mesh;
 [TEST_3] :func:`topology.refine.refine_mesh_near` gives the mesh of the reference loop (every
 pass marks the coarse cells whose centroid lies within the radius, then ``mesh.refined``),
-with its edges, the inverse map ``f2t`` and the boundary facets scikit-fem would compute.
+with its edges, the inverse map ``f2t`` and the boundary facets scikit-fem would compute;
+[TEST_4] the trigger test of :func:`topology.refine.refine_around` over the coarse cells near the
+inclusion answers as the KD-tree query of every centroid.
 
 Equality is exact: the same integer operations on the same arrays, no tolerance involved.
 """
@@ -123,3 +125,25 @@ def test_interpolation_with_the_refined_cells_hint_is_the_full_search():
     # a wrong hint is not trusted: points outside the hinted cells are searched everywhere
     np.testing.assert_array_equal(interpolate_p1(m, values, new.p, cells=np.array([0])),
                                   interpolate_p1(m, values, new.p))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_trigger_query_over_nearby_coarse_cells_is_the_full_query(seed):
+    """[TEST_4] ``_coarse_cell_near`` (the coarse cells of a bounding box only) answers as the
+    query of every centroid did, also for a trigger distance that some cell meets exactly."""
+    from topology.refine import _coarse_cell_near
+
+    mesh = graded_mesh()
+    dom = Domain(mesh=mesh)
+    c, h = dom.centroids, dom.h_cells()
+    rng = np.random.default_rng(seed)
+    size = float(np.median(h))
+    for _ in range(40):
+        pts = c[rng.choice(c.shape[0], size=int(rng.integers(1, 6)), replace=False)]
+        d_all, _ = cKDTree(pts).query(c, k=1)
+        coarse = h > size * (1 + 1e-9)
+        # triggers below, at and above the distance of the nearest coarse cell
+        for trigger in (0.5 * d_all[coarse].min(), d_all[coarse].min(), 0.1, 0.3):
+            full, _ = cKDTree(pts).query(c, k=1, distance_upper_bound=2.0 * trigger)
+            expected = bool(np.any((full <= trigger) & coarse))
+            assert _coarse_cell_near(c, h, pts, size=size, trigger=float(trigger)) is expected
