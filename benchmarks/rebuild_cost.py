@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/rebuild_cost.py [--scene insitu_uniaxial] [--branch 0.8] [--width 0.1]
-                                      [--repeats 3] [--warmup 1]
+                                      [--repeats 3] [--warmup 1] [--monolithic]
 
 Builds the scene's simulation and topology controller, grows the mesh once to the size of the
 §6.1 runs after their first nucleations (about 1e5 cells: refined to δ/4 within ``--width`` of
@@ -18,6 +18,15 @@ the mesh refinement (``refine_mesh_near``), the transfer of cells and boundaries
 simulation (``rebuild_simulation``: assembly of the operators, mechanics equilibration, coupler
 initialisation), with the rebuild's own split into mechanics assembly, flow assembly and
 factorisations. Numbers are of this machine and of the installed sparse backend.
+
+``--branch 3.0`` grows the mesh to about 2.7e5 cells, the size of the late §6.1 steps (82–83).
+
+``--monolithic`` times instead the factorisation of the monolithic block system of the grown
+mesh's next coupled step (``coupler.monolithic.MonolithicCoupler._assemble``: the symmetrically
+scaled quasi-definite matrix, SuperLU with a symmetric ordering and no pivoting) against
+CHOLMOD's simplicial LDLᵀ of the same matrix (which accepts the negative pivots of the pressure
+block) with its AMD and METIS orderings: CPU time, relative residual of one solve and the
+difference of the solutions.
 
 ``--warmup`` repeats run first, untimed: on this machine (a Firecracker VM) the first touch of
 memory the VM has not used before costs 30–100 µs per 4 KiB page, kernel time that
@@ -144,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--width", type=float, default=0.1, help="half-width of the refined branches [m]")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=1, help="untimed repeats first (see below)")
+    ap.add_argument("--monolithic", action="store_true", help="time the monolithic block factorisations")
     a = ap.parse_args(argv)
     if a.repeats < 1 or a.warmup < 0 or not (a.branch > 0 and a.width > 0):
         ap.error(f"--repeats {a.repeats!r} must be >= 1, --warmup {a.warmup!r} >= 0, --branch {a.branch!r} "
@@ -153,6 +163,10 @@ def main(argv: list[str] | None = None) -> int:
     from topology.refine import refine_around
 
     ctl, end = grown_controller(a.scene, a.branch, a.width)
+    if a.monolithic:
+        from coupler.scene import load_scene
+
+        return monolithic_factorisations(ctl, a.repeats, load_scene(ROOT / "scenes" / f"{a.scene}.toml", []).time.dt)
     dom = ctl.simulation.domain
     d = ctl.settings.diameter
     # one nucleation-sized inclusion just beyond the refined strip (its cells are coarser)
@@ -191,6 +205,68 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _scaled_block_matrix(coupler, dt: float):
+    """The matrix ``MonolithicCoupler._assemble`` factorises (scaled, CSC), as it builds it."""
+    import scipy.sparse as sp
+
+    coupler._key = None
+    coupler._assemble(dt)
+    free = coupler._free
+    J = sp.bmat([[coupler._Kr, -coupler._Br[:, free]],
+                 [-coupler._Br[:, free].T, -coupler._S[free][:, free]]]).tocsc()
+    D = sp.diags(coupler._scale)
+    return (D @ J @ D).tocsc()
+
+
+def monolithic_factorisations(ctl, repeats: int, dt: float) -> int:
+    """Print the CPU time of SuperLU and of CHOLMOD's simplicial LDLᵀ on the monolithic matrix."""
+    import scipy.sparse.linalg as spla
+
+    from components.threads import single_blas_thread
+
+    try:
+        from sksparse.cholmod import analyze, cholesky
+    except ImportError:
+        print("scikit-sparse is not installed: nothing to compare")
+        return 0
+    sim = ctl.simulation
+    with single_blas_thread():
+        A = _scaled_block_matrix(sim.coupler, float(dt))
+        b = np.random.default_rng(0).standard_normal(A.shape[0])
+        print(f"monolithic matrix: {sim.domain.n_cells} cells, {A.shape[0]} unknowns, {A.nnz} entries; "
+              f"CPU seconds, median of {repeats}; residual |b - Ax|/|b| of one solve")
+
+        def superlu():
+            return spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                             options={"SymmetricMode": True}).solve
+
+        def superlu_metis():  # SuperLU in a METIS order computed by CHOLMOD (once per mesh in a run)
+            perm = analyze(A, ordering_method="metis").P()
+            lu = spla.splu(A[perm][:, perm].tocsc(), permc_spec="NATURAL", diag_pivot_thresh=0.0,
+                           options={"SymmetricMode": True})
+            inv = np.argsort(perm)
+            return lambda r: lu.solve(r[perm])[inv]
+
+        variants = {"SuperLU (MMD_AT_PLUS_A, no pivoting)": superlu,
+                    "SuperLU in METIS order, with the ordering": superlu_metis}
+        for order in ("amd", "metis"):
+            variants[f"CHOLMOD simplicial LDLt ({order})"] = (
+                lambda o=order: cholesky(A, mode="simplicial", ordering_method=o))
+        ref = None
+        for label, make in variants.items():
+            times = []
+            for _ in range(repeats):
+                c = time.process_time()
+                solve = make()
+                times.append(time.process_time() - c)
+            x = np.asarray(solve(b))
+            res = float(np.linalg.norm(b - A @ x) / np.linalg.norm(b))
+            if ref is None:
+                ref, diff = x, ""
+            else:
+                diff = f", |x - x_SuperLU|/|x_SuperLU| {np.linalg.norm(x - ref) / np.linalg.norm(ref):.1e}"
+            print(f"  {label:44s} factor {statistics.median(times):7.3f} s  residual {res:.1e}{diff}")
+    return 0
 
 
 if __name__ == "__main__":
