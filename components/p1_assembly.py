@@ -110,18 +110,20 @@ class EntryLayout:
         if nnz >= 2**31 or nt * k >= 2**31:
             raise ValueError(f"EntryLayout: {nt * k} entries in {nnz} slots exceed 32-bit CSR indices")
         rows = slots.reshape(-1).astype(np.int32, copy=False)
-        cells = np.repeat(np.arange(nt, dtype=np.int32), k)
-        position = np.arange(nt * k, dtype=np.int32)
-        kept = rows >= 0
-        if not kept.all():
-            rows, cells, position = rows[kept], cells[kept], position[kept]
         n = rows.size
-        indptr = np.empty(nnz + 1, dtype=np.int32)
+        dropped = rows < 0
+        n_rows = nnz
+        if dropped.any():  # into one extra last row, cut off after the sort
+            rows = np.where(dropped, np.int32(nnz), rows)
+            n_rows = nnz + 1
+        cells = np.repeat(np.arange(nt, dtype=np.int32), k)
+        indptr = np.empty(n_rows + 1, dtype=np.int32)
         indices = np.empty(n, dtype=np.int32)
         origin = np.empty(n, dtype=np.int32)
         # a stable counting sort by slot: entries walked cell by cell stay sorted by cell
-        _sparsetools.coo_tocsr(nnz, nt, n, rows, cells, position, indptr, indices, origin)
-        return cls(indptr=indptr, indices=indices, origin=origin, shape=(nnz, nt))
+        _sparsetools.coo_tocsr(n_rows, nt, n, rows, cells, np.arange(n, dtype=np.int32), indptr, indices, origin)
+        end = int(indptr[nnz])
+        return cls(indptr=indptr[:nnz + 1], indices=indices[:end], origin=origin[:end], shape=(nnz, nt))
 
     def weights(self, values: Array) -> sp.csr_matrix:
         """The (nnz × n_cells) weights for entry values (n_cells, k) (index arrays shared)."""
