@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/rebuild_cost.py [--scene insitu_uniaxial] [--branch 0.8] [--width 0.1]
-                                      [--repeats 3] [--warmup 1] [--monolithic]
+                                      [--repeats 3] [--warmup 1] [--monolithic | --factor]
 
 Builds the scene's simulation and topology controller, grows the mesh once to the size of the
 §6.1 runs after their first nucleations (about 1e5 cells: refined to δ/4 within ``--width`` of
@@ -27,6 +27,12 @@ scaled quasi-definite matrix, SuperLU with a symmetric ordering and no pivoting)
 CHOLMOD's simplicial LDLᵀ of the same matrix (which accepts the negative pivots of the pressure
 block) with its AMD and METIS orderings: CPU time, relative residual of one solve and the
 difference of the solutions.
+
+``--factor`` times the CHOLMOD factorisation of the grown mesh's reduced stiffness, split into
+the symbolic analysis (``analyze``, AMD) and the numeric factorisation (``cholesky_inplace``),
+and names the BLAS library CHOLMOD runs on (from ``/proc/self/maps``): the numeric part is
+dense supernodal kernels, so it depends on that library (``LD_LIBRARY_PATH`` can point this one
+process at another ``libblas.so.3``).
 
 ``--warmup`` repeats run first, untimed: on this machine (a Firecracker VM) the first touch of
 memory the VM has not used before costs 30–100 µs per 4 KiB page, kernel time that
@@ -154,6 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--warmup", type=int, default=1, help="untimed repeats first (see below)")
     ap.add_argument("--monolithic", action="store_true", help="time the monolithic block factorisations")
+    ap.add_argument("--factor", action="store_true", help="time CHOLMOD's analysis and numeric factorisation")
     a = ap.parse_args(argv)
     if a.repeats < 1 or a.warmup < 0 or not (a.branch > 0 and a.width > 0):
         ap.error(f"--repeats {a.repeats!r} must be >= 1, --warmup {a.warmup!r} >= 0, --branch {a.branch!r} "
@@ -163,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     from topology.refine import refine_around
 
     ctl, end = grown_controller(a.scene, a.branch, a.width)
+    if a.factor:
+        return mechanics_factorisation(ctl, a.repeats)
     if a.monolithic:
         from coupler.scene import load_scene
 
@@ -216,6 +225,43 @@ def _scaled_block_matrix(coupler, dt: float):
                  [-coupler._Br[:, free].T, -coupler._S[free][:, free]]]).tocsc()
     D = sp.diags(coupler._scale)
     return (D @ J @ D).tocsc()
+
+
+def _blas_libraries() -> list[str]:
+    """The BLAS and LAPACK shared libraries mapped into this process, less numpy's and scipy's own."""
+    names = set()
+    for line in Path("/proc/self/maps").read_text().splitlines():
+        path = line.split()[-1]
+        if ("blas" in path.lower() or "lapack" in path.lower()) and "site-packages" not in path:
+            names.add(path)
+    return sorted(names)
+
+
+def mechanics_factorisation(ctl, repeats: int) -> int:
+    """Print the CPU time of CHOLMOD's analysis and numeric factorisation of the reduced stiffness."""
+    from components.threads import single_blas_thread
+
+    try:
+        from sksparse.cholmod import analyze
+    except ImportError:
+        print("scikit-sparse is not installed: nothing to time")
+        return 0
+    m = ctl.simulation.mechanics
+    A = m._reduced_stiffness()
+    with single_blas_thread():
+        an, nu = [], []
+        for _ in range(repeats):
+            c = time.process_time()
+            f = analyze(A)
+            an.append(time.process_time() - c)
+            c = time.process_time()
+            f.cholesky_inplace(A)
+            nu.append(time.process_time() - c)
+    print(f"reduced stiffness: {ctl.simulation.domain.n_cells} cells, {A.shape[0]} unknowns, {A.nnz} entries, "
+          f"factor {f.L().nnz} entries; BLAS: {', '.join(_blas_libraries())}")
+    print(f"  analysis {statistics.median(an):.3f} s, numeric {statistics.median(nu):.3f} s "
+          f"(CPU, median of {repeats})")
+    return 0
 
 
 def monolithic_factorisations(ctl, repeats: int, dt: float) -> int:
