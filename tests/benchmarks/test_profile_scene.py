@@ -1,0 +1,69 @@
+"""``benchmarks/profile_scene.py`` saves a run and continues it (the late-step cost proxy).
+
+[TEST_1] ``save_state`` / ``load_state`` give back the controller's state (time, damage, events,
+refinements, mesh) exactly, with the mechanics factorisation rebuilt from its matrix: it solves
+that matrix to rounding (a fresh factor of the same matrix, relative residual below 1e-10,
+against ~1e-16 for a CHOLMOD or SuperLU factor of this well-conditioned SPD system, so far from
+any real error), and the continued run takes the same steps as the run that did not stop.
+
+Scene: ``pressurized_crack`` (a Griffith crack that nucleates and refines within its 20 steps,
+a few seconds of CPU).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import topology
+from coupler.build import build_simulation
+from coupler.scene import load_scene
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _profile_scene():
+    spec = importlib.util.spec_from_file_location("profile_scene", ROOT / "benchmarks" / "profile_scene.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules["profile_scene"] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _steps(scene, ctl, n):
+    for _ in range(n):
+        sim = ctl.simulation
+        ctl.after_step(sim, sim.step(scene.time.dt))
+    return [(len(ctl.events), ctl.refinements, ctl.simulation.domain.n_cells)]
+
+
+def test_saved_run_continues(tmp_path):
+    """[TEST_1]"""
+    ps = _profile_scene()
+    scene = load_scene(ROOT / "scenes" / "pressurized_crack.toml", [])
+    ctl = topology.build_controller(scene, build_simulation(scene))
+    _steps(scene, ctl, scene.time.steps - 1)  # its first nucleation is in the last step
+    before = tmp_path / "before.pkl"
+    ps.save_state(before, scene, ctl)
+    straight = _steps(scene, ctl, 1)
+    assert straight[0][0] > 0, "the last step should nucleate"
+    assert straight[0][1] > 0, "the last step should refine"
+    scene2, ctl2 = ps.load_state(before)
+    assert _steps(scene2, ctl2, 1) == straight  # the continued run takes the same step
+    after = tmp_path / "after.pkl"
+    ps.save_state(after, scene, ctl)
+    _, ctl3 = ps.load_state(after)
+    assert ctl3.simulation.time == ctl.simulation.time
+    np.testing.assert_array_equal(ctl3.damage, ctl.damage)
+    np.testing.assert_array_equal(ctl3.simulation.domain.mesh.t, ctl.simulation.domain.mesh.t)
+    assert (len(ctl3.events), ctl3.refinements) == (len(ctl.events), ctl.refinements)
+    m, m3 = ctl.simulation.mechanics, ctl3.simulation.mechanics
+    assert m._factor is not None  # the nucleation re-solves factorised
+    assert m3._factor is not m._factor
+    A = m._factor._A
+    b = np.random.default_rng(0).standard_normal(A.shape[0])
+    x = m3._factor.solve(b)
+    assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
