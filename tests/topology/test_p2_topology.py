@@ -10,6 +10,8 @@ each nucleation (``TopologyController._update_flow_reference``).
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -37,11 +39,29 @@ def test_p2_split_and_monolithic_give_the_same_critical_pressure(runs):
     assert split["critical_pressure_Pa"] == pytest.approx(mono["critical_pressure_Pa"], rel=1e-6)
 
 
+def _events(run_dir):
+    return json.loads((run_dir / "events.json").read_text())["events"]
+
+
 def test_p2_split_and_monolithic_damage_the_same_cells(runs):
     mono, split = runs["monolithic"][0]["topology"], runs["fixed_stress"][0]["topology"]
     assert mono["events"] >= 2, "the window must contain propagation"
     assert mono["nucleated_area_m2"] > 0
-    # the same cells nucleate (β bisection on D_T fields equal to ≈ 1e-10), so the event counts
-    # are equal and the areas equal to rounding of the area sums
-    assert split["events"] == mono["events"]
-    assert np.isclose(split["nucleated_area_m2"], mono["nucleated_area_m2"], rtol=1e-12)
+    same = 0
+    for em, es in zip(_events(runs["monolithic"][1]), _events(runs["fixed_stress"][1]), strict=False):
+        # the same D_T field, to the converged split's residual (≈ 1e-10 relative): its minimum
+        # agrees to 1e-6 relative (as p_c above)
+        assert es["min_td_J_m3"] == pytest.approx(em["min_td_J_m3"], rel=1e-6)
+        if es["n_cells_nucleated"] != em["n_cells_nucleated"]:
+            # a cell whose D_T lies within that residual of the β-bisection threshold may go
+            # either way (a BLAS with other rounding moves one); the damage then differs and
+            # the later events are those of another crack, so the comparison stops here
+            assert abs(es["n_cells_nucleated"] - em["n_cells_nucleated"]) == 1
+            break
+        # the same cells: the same count, area and place, to rounding of their sums
+        assert es["area_m2"] == pytest.approx(em["area_m2"], rel=1e-12)
+        assert np.allclose(es["centroid_m"], em["centroid_m"], rtol=0.0, atol=1e-12)
+        same += 1
+    else:
+        assert split["events"] == mono["events"]
+    assert same >= 2, "fewer than two identical events: the comparison would not cover propagation"
