@@ -923,8 +923,10 @@ class TopologyController:
             self._insitu = self._insitu[parent]
         for key in ("strain", "pressure"):
             self._prev[key] = self._prev[key][parent]  # placeholders until re-solved
+        # the new vertices lie in the cells that were split, as in refine_around's own transfer
+        refined = np.flatnonzero(np.bincount(parent, minlength=old_mesh.t.shape[1]) > 1)
         self._prev["pressure_nodal"] = interpolate_p1(old_mesh, self._prev["pressure_nodal"],
-                                                      res.simulation.domain.mesh.p)
+                                                      res.simulation.domain.mesh.p, cells=refined)
         self._prev["on_mesh"] = False
         self.simulation = res.simulation
         self._frozen_pressure = self.simulation.mechanics.get("pressure")
