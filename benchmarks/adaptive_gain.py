@@ -21,8 +21,8 @@ solves), wall time and CPU time (``time.process_time``), and
 * **topology scenes** (the seed's §6.1 uniaxial and biaxial examples, §6.2 stratified case 1
   and the Griffith pressurised crack): critical pressure, nucleated area and the CPU time to
   the first nucleation and in all, at a horizon that covers the first nucleation and early
-  propagation (§6.1: 1.8 h of the 24 h, with p_c at ≈ 1.5 h; §6.2: 45 paper steps, first
-  nucleation in step 42; Griffith: 19.3 s, p_c at ≈ 19.15 s), for the paper's fixed steps
+  propagation (§6.1: 1.8 h of the 24 h, with p_c at ≈ 1.5 h; §6.2: 60 paper steps, first
+  nucleation in step 58; Griffith: 19.3 s, p_c at ≈ 19.15 s), for the paper's fixed steps
   (Δt = 24 h/200 = 432 s; Griffith 1 s) divided by 1, 4 and 16 (``--divisors``; §6.2: 1 and
   4), and adaptive runs (``--accuracies``). The finest fixed run is the reference.
 
