@@ -466,7 +466,9 @@ examples (p_c at ≈ 1.5 h, 1000 s of propagation after it), 60 paper steps (7.2
 propagation; the contact rule of `insitu_stress.follows_damage = "open"` with the open-crack D_T) and 19.3 s of the
 Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δt = 24 h/200 = 432 s (Griffith:
 1 s); the fixed runs divide it by 1, 4 and 16 (§6.2: 1 and 4), and the finest fixed run is
-the reference for p_c and damage. The adaptive runs start with the paper's step; their
+the reference for p_c and damage (§6.2: the Δt/4 run was stopped after 42 min of CPU, past
+t = 25 704 s of the 25 920 s horizon, in the contact re-solves of its propagation steps, so
+its table has the paper's step and the adaptive run only). The adaptive runs start with the paper's step; their
 pressure scale is |p̄(horizon)| (the ramp has not reached its 8 MPa cap), which sets their
 event_dt. The controller locates p_c *inside* a step from the quadratic dependence of D_T
 on the load, so every setting's p_c is much better than r·Δt. Damage is compared as the
@@ -494,8 +496,11 @@ What to pick:
   horizon grows as the steps shrink (the fixed rows) — and the adaptive runs pay. At
   `accuracy = 1e-2` the §6.1 runs reproduce the nucleated area of the finest fixed run
   (Δt/16) to 0.1 % with a tenth or less of its solves and less CPU (ratios above); at 3e-2
-  they match the Δt/4 run at about its CPU. The §6.2 case 1 at 1e-2 grows more damage than
-  its Δt/4 run (closer to converged, by the §6.1 trend) for less CPU. The cost of a
+  they match the Δt/4 run at about its CPU. The §6.2 case 1 at 1e-2 grows three times the
+  damage of the paper-step run (103 events against 33) for five times its CPU: its steps after
+  the onset are larger, and each runs up to the cap of 100 nucleations at frozen pressure, each
+  followed by contact re-solves; without a finished Δt/4 reference (its run was stopped) it is
+  not known which is closer to converged. The cost of a
   propagation step is the re-factorisation of the block system after the damage changed,
   the nucleations (a mechanics re-solve each) and the refinements (a rebuild each); the
   last two are set by the damage grown, not by the steps, so the gain is bounded by the
@@ -514,10 +519,9 @@ What to pick:
   block system is factorised once and every step before the onset is a cheap solve, while
   each adaptive step of a new size refactorises it, so a fixed step (the paper's or Δt/4)
   reaches p_c for less CPU than the adaptive runs on §6.1 and the Griffith scene. On §6.2
-  case 1, where the fixed runs only resolve p_c to their step (with the contact rule the
-  controller does not locate this onset inside the step: p_c = p̄ at the end of the step,
-  3.36 MPa at both Δt), the adaptive runs end their crossing step within event_dt of the
-  onset their forecast locates, and reach it with less CPU than either fixed run.
+  case 1 the onset is located inside the step as well (the contact gate applied along the
+  step): the paper's step and the adaptive run agree to 0.11 % (4.5875 / 4.5825 MPa), and the
+  adaptive run, whose error control takes large steps up to the onset, reaches it with less CPU.
   What to pick for p_c alone: the fixed paper steps.
 * The Griffith scene (4e4 cells) is the extreme case: nearly all of its cost is the
   nucleation step and its refinement, so adaptive steps cost 1.1–1.7× the CPU at equal p_c
