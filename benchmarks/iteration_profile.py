@@ -222,9 +222,14 @@ def bounds(rows: list[dict]) -> list[str]:
 
 #: the reading of the measured numbers, rendered below the table (figures from runs of this script)
 READING: list[str] = [
-    "Reading. The share depends on the load: under less load the back-substitutions speed up more",
-    "than the rest (at 1.1e5 unknowns 16.0 ms here against 24.5 ms under a load of 9.8 for commit",
-    "1c5a7cc), so compare versions side by side. Run alternately from 1c5a7cc and from this version",
+    "Reading. The back-substitutions run in CHOLMOD, so they depend on its BLAS: since 3bf473f it is",
+    "Debian's OpenBLAS (`libopenblas0-serial`, `.ci/run`); on the reference BLAS before (this page at",
+    "6efbb21, load 3.2–3.6) they took 16.0 / 318 ms per iteration at 1.1e5 / 1.1e6 unknowns and",
+    "everything else 4.35 / 40.0 ms, a share of 21.4 % / 11.2 %. The faster solves leave the rest",
+    "about where it was and raise its share. The share also depends on the load: under less load the",
+    "back-substitutions speed up more than the rest (at 1.1e5 unknowns 16.0 ms against 24.5 ms under",
+    "a load of 9.8 for commit 1c5a7cc), so compare versions side by side. Run alternately from",
+    "1c5a7cc and from this version",
     "(`--sizes 600`, three times each, load 4.7–5.0), everything but the back-substitutions took",
     "4.87, 4.67, 4.84 ms before against 4.36, 4.16, 4.27 ms after (−11 %): the flow's rollback",
     "borrows its snapshot instead of copying it (0.25 → 0.05 ms), Anderson takes the block weights",
