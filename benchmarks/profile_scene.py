@@ -46,6 +46,7 @@ PHASES = {
     "refinement: transfer of cells, boundaries, pressure": ("topology/refine.py", "transfer_domain"),
     "nucleation: frozen-pressure re-solve": ("topology/controller.py", "_resolve_mechanics"),
     "coupled step (monolithic)": ("coupler/api.py", "step"),
+    "contact: band normals (§6.2 contact rule)": ("topology/contact.py", "band_normals"),
 }
 
 

@@ -913,7 +913,7 @@ class TopologyController:
 
     def _adopt(self, res: Any) -> None:
         """Switch to a refined simulation (see :func:`topology.refine.refine_around`)."""
-        from .refine import interpolate_p1
+        from .refine import interpolate_p1, split_cells
 
         parent = res.parent
         old_mesh = self.simulation.domain.mesh
@@ -923,10 +923,9 @@ class TopologyController:
             self._insitu = self._insitu[parent]
         for key in ("strain", "pressure"):
             self._prev[key] = self._prev[key][parent]  # placeholders until re-solved
-        # the new vertices lie in the cells that were split, as in refine_around's own transfer
-        refined = np.flatnonzero(np.bincount(parent, minlength=old_mesh.t.shape[1]) > 1)
         self._prev["pressure_nodal"] = interpolate_p1(old_mesh, self._prev["pressure_nodal"],
-                                                      res.simulation.domain.mesh.p, cells=refined)
+                                                      res.simulation.domain.mesh.p,
+                                                      cells=split_cells(parent, old_mesh.t.shape[1]))
         self._prev["on_mesh"] = False
         self.simulation = res.simulation
         self._frozen_pressure = self.simulation.mechanics.get("pressure")

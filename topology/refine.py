@@ -61,6 +61,7 @@ __all__ = [
     "refine_around",
     "refine_mesh_near",
     "refined_cells",
+    "split_cells",
     "transfer_domain",
 ]
 
@@ -142,6 +143,16 @@ def refined_cells(mesh: MeshTri, cells: NDArray[np.int64]) -> MeshTri:
     split = mesh._adaptive_find_facets(view, cells)
     doflocs, new_t, subdomains = mesh._adaptive_split_elements(view, split, mesh.subdomains)
     return replace(mesh, doflocs=doflocs, t=new_t, _boundaries=None, _subdomains=subdomains)
+
+
+def split_cells(parent: NDArray[np.int64], n_old: int) -> NDArray[np.int64]:
+    """Old cells that a refinement split (more than one child in ``parent``): every new vertex
+    lies in one of them, the hint :func:`interpolate_p1` takes.
+
+    >>> split_cells(np.array([0, 1, 1, 2, 2, 2]), 4).tolist()
+    [1, 2]
+    """
+    return np.flatnonzero(np.bincount(parent, minlength=n_old) > 1)
 
 
 def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length: float,
@@ -439,8 +450,7 @@ def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult
     damage = controller._damage[parent]
     inputs = controller.cell_inputs(damage=damage, sim=_MaterialView(material))
     p_src = sim.flow.get("pressure") if getattr(sim, "flow", None) is not None else sim.mechanics.get("pressure")
-    refined = np.flatnonzero(np.bincount(parent, minlength=dom.n_cells) > 1)  # new vertices lie in these
-    pressure = interpolate_p1(dom.mesh, p_src, mesh.p, cells=refined)
+    pressure = interpolate_p1(dom.mesh, p_src, mesh.p, cells=split_cells(parent, dom.n_cells))
     new_sim = rebuild_simulation(sim, domain=new_dom, material=material, parent=parent, cell_inputs=inputs,
                                  pressure=pressure, time=sim.time)
     return RefinementResult(simulation=new_sim, parent=parent)

@@ -1,9 +1,9 @@
 """Weak forms of the mechanics component, each a small named factory (unit coefficients).
 
 Per-cell coefficients (ρλ, ρμ, α) are applied by :class:`components.fem.CellwiseMatrix`, so
-every form here is assembled once per mesh with a unit coefficient. :func:`cellwise_operators`
-assembles the ones the solver needs: in closed form for P1 (:mod:`components.p1_assembly`,
-equal to the quadrature of these forms to rounding), with scikit-fem otherwise.
+every form here is assembled once per mesh with a unit coefficient. For vector P1 the solver
+takes the closed forms of :mod:`components.p1_assembly` (equal to the quadrature of these forms
+to rounding); :func:`skfem_cellwise_operators` assembles them for any other element.
 """
 
 from __future__ import annotations
@@ -14,13 +14,11 @@ import scipy.sparse as sp
 from skfem import Basis, BilinearForm, LinearForm
 from skfem.helpers import ddot, div, dot, sym_grad
 
-from .. import p1_assembly
 from ..fem import CellwiseMatrix, cell_areas, cellwise_vector_operator
 
 __all__ = [
     "CellwiseOperators",
     "biot_coupling",
-    "cellwise_operators",
     "lambda_part",
     "mu_part",
     "skfem_cellwise_operators",
@@ -71,22 +69,6 @@ class CellwiseOperators:
     mu: CellwiseMatrix  #: :func:`mu_part`
     biot: CellwiseMatrix  #: :func:`biot_coupling` (rows: displacement dofs, columns: pressure)
     strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]  #: cell-mean ε_xx, ε_yy, ε_xy (cell × dof)
-
-
-def cellwise_operators(basis: Basis, p_basis: Basis) -> CellwiseOperators:
-    """λ, μ and Biot operators and the cell-mean strain operators on ``basis`` (vector P1 or P2).
-
-    Vector P1 (with scikit-fem's dof numbering) takes the closed form of
-    :mod:`components.p1_assembly` (several times faster than the quadrature at 1e5 cells, same
-    matrices to rounding); other elements go through scikit-fem with
-    :func:`skfem_cellwise_operators`.
-    """
-    if p1_assembly.p1_components(basis) == 2:
-        mesh = basis.mesh
-        lam, mu = p1_assembly.elasticity_operators(mesh)
-        return CellwiseOperators(lam=lam, mu=mu, biot=p1_assembly.biot_operator(mesh),
-                                 strain=p1_assembly.strain_operators(mesh))
-    return skfem_cellwise_operators(basis, p_basis)
 
 
 def skfem_cellwise_operators(basis: Basis, p_basis: Basis) -> CellwiseOperators:

@@ -193,13 +193,16 @@ def test_non_triangle_mesh_is_refused():
         p1.p1_mesh(MeshQuad())
 
 
-def test_mechanics_dispatch_takes_the_closed_form_for_p1_only(mesh, bases):
-    """[TEST_2] forms.cellwise_operators: closed form for vector P1, equal to the quadrature path."""
-    fast = mech_forms.cellwise_operators(bases["vector"], bases["pressure"])
+def test_closed_form_mechanics_operators_equal_the_quadrature(mesh, bases):
+    """[TEST_2] the closed-form λ, μ, Biot and strain operators the P1 solver takes equal scikit-fem's
+    quadrature of the forms (:func:`forms.skfem_cellwise_operators`, the path of other elements)."""
+    lam, mu = p1.elasticity_operators(mesh)
+    fast = mech_forms.CellwiseOperators(lam=lam, mu=mu, biot=p1.biot_operator(mesh),
+                                        strain=p1.strain_operators(mesh))
     ref = mech_forms.skfem_cellwise_operators(bases["vector"], bases["pressure"])
     for name in ("lam", "mu", "biot"):
         assert_same_operator(getattr(fast, name), getattr(ref, name), rtol=CLOSED_FORM_RTOL)
-    # the closed form differs from the quadrature in the last bits somewhere: it was really taken
+    # the closed form differs from the quadrature in the last bits somewhere: it is another computation
     assert not np.array_equal(fast.mu.weights.data, ref.mu.weights.data)
     for a, b in zip(fast.strain, ref.strain, strict=True):
         b = b.copy()

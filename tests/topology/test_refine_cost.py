@@ -24,7 +24,7 @@ from skfem import MeshTri
 
 from components.edges import edge_cells, mesh_edges, with_edges
 from components.mesh import Domain
-from topology.refine import interpolate_p1, refine_mesh_near, refined_cells, transfer_domain
+from topology.refine import interpolate_p1, refine_mesh_near, refined_cells, split_cells, transfer_domain
 
 
 def graded_mesh() -> MeshTri:
@@ -118,7 +118,7 @@ def test_interpolation_with_the_refined_cells_hint_is_the_full_search():
     m = graded_mesh()
     new = refine_mesh_near(m, np.array([[0.3, 0.1]]), radius=0.2, size=0.02)
     _, parent = transfer_domain(Domain(mesh=m, boundaries={}, regions={}), new)
-    refined = np.flatnonzero(np.bincount(parent, minlength=m.t.shape[1]) > 1)
+    refined = split_cells(parent, m.t.shape[1])
     assert 0 < refined.size < m.t.shape[1]
     values = np.sin(3.0 * m.p[0]) * np.cos(2.0 * m.p[1])
     np.testing.assert_array_equal(interpolate_p1(m, values, new.p, cells=refined), interpolate_p1(m, values, new.p))
