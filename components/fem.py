@@ -284,6 +284,13 @@ def _cholmod():
     return cholesky
 
 
+def _cholmod_analyze():  # pragma: no cover - optional dependency
+    """``sksparse.cholmod.analyze`` (only called once :func:`_cholmod` found scikit-sparse)."""
+    from sksparse.cholmod import analyze
+
+    return analyze
+
+
 def _same_pattern(a: sp.csc_matrix, b: sp.csc_matrix) -> bool:
     return (a.shape == b.shape and a.nnz == b.nnz and np.array_equal(a.indptr, b.indptr)
             and np.array_equal(a.indices, b.indices))
@@ -545,6 +552,8 @@ class Factorization:
         self.backend = "superlu"
         self._A = A
         self._chol = None
+        self._symbolic = None  # CHOLMOD's symbolic analysis of the pattern, once refactorised after updates
+        self._simplicial = False  # an update converted the CHOLMOD factor to simplicial LDLᵀ
         self._order: NDArray[np.int64] | None = None
         cholesky = _cholmod() if (spd and backend != "superlu") else None
         if backend == "cholmod" and cholesky is None:
@@ -599,6 +608,7 @@ class Factorization:
         if neg.shape[1]:  # pragma: no cover - optional dependency
             self._chol.update_inplace(neg, subtract=True)
         self._A = A
+        self._simplicial = True
         self.n_updates += 1
         self.update_rank += rank
         self._updated = True
@@ -607,7 +617,19 @@ class Factorization:
 
     def _refactorised(self, A: sp.csc_matrix) -> Factorization:
         if self._chol is not None and _same_pattern(A, self._A):  # pragma: no cover - optional
-            self._chol.cholesky_inplace(A)  # keeps the symbolic analysis
+            if self._simplicial:
+                # an update turned the factor simplicial (cholmod_updown needs LDLᵀ), and
+                # cholesky_inplace would refactorise it simplicially, several times slower than
+                # supernodally: start again from the (supernodal) symbolic analysis, kept per
+                # pattern, with the same fill-reducing permutation
+                if self._symbolic is None:
+                    self._symbolic = _cholmod_analyze()(A)
+                self._chol = self._symbolic.cholesky(A)
+                self._solve = self._chol
+                self._order = None
+                self._simplicial = False
+            else:
+                self._chol.cholesky_inplace(A)  # keeps the symbolic analysis
             self._A = A
             self.n_factorizations += 1
             self._updated = False
@@ -639,6 +661,7 @@ class Factorization:
         _COUNTS["fallbacks"] += 1
         fresh = Factorization(self._A, spd=self.spd, backend=self._backend_request)
         self._chol, self._solve, self._order = fresh._chol, fresh._solve, None
+        self._simplicial = False
         self.n_factorizations += 1
         self._updated = False
         return np.asarray(self._solve(b)).reshape(np.shape(b))

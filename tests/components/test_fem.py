@@ -7,7 +7,10 @@ new matrix (CHOLMOD: in-place update; SuperLU: a new factorisation);
 [TEST_3] a corrupted update is caught by the residual check and refactorised, not returned;
 [TEST_4] contact toggles (cells of a band closing, ρ0 → 1, while tip cells open, ρ → ρ0, some of
 them neighbours) split block by block into an update and a downdate that reproduce the change,
-and the updated factor solves like a fresh one without refactorising.
+and the updated factor solves like a fresh one without refactorising;
+[TEST_5] a large change after updates refactorises from the kept symbolic analysis (the same
+fill-reducing permutation; an updated CHOLMOD factor is simplicial, and refactorising it in place
+would stay simplicial) and solves like a fresh factorisation.
 
 Reference for [TEST_2]: a fresh SuperLU factorisation (independent of CHOLMOD). The damaged
 matrices have ρ0 = 1e-5 in a band, i.e. condition numbers ~1e10; both solves reach residuals
@@ -205,3 +208,28 @@ def test_reduced_stiffness_operator_equals_the_congruence(plate):
 def test_bad_backend_is_rejected():
     with pytest.raises(ValueError, match="backend"):
         Factorization(sp.eye(2, format="csc"), backend="mumps")
+
+
+@pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (CHOLMOD) not installed")
+def test_a_large_change_after_updates_refactorises_from_the_symbolic_analysis():
+    m = _mechanics()
+    damaged = _band(m)
+    K0 = _reduced_stiffness(m, np.where(damaged, RHO0, 1.0))
+    f = Factorization(K0, backend="cholmod")
+    perm = f._chol.P().copy()
+    damaged[_tip_cells(m, damaged, 4)] = True
+    f = f.refreshed(_reduced_stiffness(m, np.where(damaged, RHO0, 1.0)))
+    assert (f.n_factorizations, f.n_updates) == (1, 1)
+    # half the cells change: more rows than the update bound, the same pattern
+    rho = np.where(damaged, RHO0, 1.0)
+    rho[::2] = 0.5
+    K2 = _reduced_stiffness(m, rho)
+    f = f.refreshed(K2)
+    assert (f.n_factorizations, f.n_updates) == (2, 1)
+    assert not f._simplicial
+    assert np.array_equal(f._chol.P(), perm)  # the symbolic analysis of the same pattern
+    b = np.random.default_rng(11).standard_normal(K2.shape[0])
+    x_ref = spla.splu(K2, permc_spec="MMD_AT_PLUS_A").solve(b)
+    x = f.solve(b)
+    assert np.linalg.norm(x - x_ref) <= 1e-6 * np.linalg.norm(x_ref)  # κ·residual, as [TEST_2]
+    assert np.linalg.norm(K2 @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)  # as the updated factors
