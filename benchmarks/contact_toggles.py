@@ -39,7 +39,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=61)
     ap.add_argument("--from-step", type=int, default=58, help="first recorded step (1-based)")
     ap.add_argument("--json", type=Path, default=None, help="also write the records here")
+    ap.add_argument("--load-state", type=Path, default=None,
+                    help="continue from a benchmarks/profile_scene.py --save-state file for --steps more "
+                         "steps, all recorded (--scene and --from-step are ignored)")
+    ap.add_argument("--contact", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a topology.contact setting (a ContactRule field), e.g. relative_violation=0.5")
     a = ap.parse_args(argv)
+    if a.load_state is not None:
+        a.from_step = 1
     if a.steps < 1 or not (1 <= a.from_step <= a.steps):
         ap.error(f"--steps {a.steps!r} / --from-step {a.from_step!r}: need 1 <= from-step <= steps")
     import components.fem as fem
@@ -85,8 +92,16 @@ def main(argv: list[str] | None = None) -> int:
     tc.ContactRule.inputs = staticmethod(inputs)
     fem.Factorization.refreshed = refreshed
 
-    scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])
-    ctl = topology.build_controller(scene, build_simulation(scene))
+    if a.load_state is not None:
+        from profile_scene import load_state
+
+        scene, ctl = load_state(a.load_state)
+    else:
+        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])
+        ctl = topology.build_controller(scene, build_simulation(scene))
+    if a.contact:
+        ctl.contact = _with_contact_overrides(ctl.contact, a.contact, ap)
+    done = len(ctl.mesh_history) - 1 if a.load_state is not None else 0  # steps before this run
     orig_nucleate = ctl._nucleate
 
     def nucleate(omega, *args, **kw):
@@ -99,8 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     ctl._nucleate = nucleate
     sim = ctl.simulation
     steps = []
-    for k in range(1, a.steps + 1):
-        rec["on"] = k >= a.from_step
+    for k in range(done + 1, done + a.steps + 1):
+        rec["on"] = k >= done + a.from_step
         rec["switches"], rec["rows"], rec["exits"] = [], [], []
         c0 = time.process_time()
         report = sim.step(scene.time.dt)
@@ -134,6 +149,23 @@ def main(argv: list[str] | None = None) -> int:
     if a.json is not None:
         a.json.write_text(json.dumps({"scene": a.scene, "steps": steps}, indent=1) + "\n")
     return 0
+
+
+def _with_contact_overrides(rule, pairs: list[str], ap: argparse.ArgumentParser):
+    """``rule`` with the ``KEY=VALUE`` overrides (values parsed as TOML scalars)."""
+    import dataclasses
+    import tomllib
+
+    if rule is None:
+        ap.error("--contact: this scene has no contact rule")
+    kw = {}
+    fields = {f.name for f in dataclasses.fields(rule) if f.init}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in fields:
+            ap.error(f"--contact {pair!r}: expected KEY=VALUE with KEY one of {sorted(fields)}")
+        kw[key] = tomllib.loads(f"v = {value}")["v"]
+    return dataclasses.replace(rule, **kw)
 
 
 if __name__ == "__main__":

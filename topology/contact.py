@@ -228,6 +228,9 @@ class ContactRule:
     #: D_T for an inclusion that sheds σ0 (ζ = ρ0), as the open cells it would become; False:
     #: seed eq. (39), the inclusion keeps σ0 (ζ = 1)
     inclusion_sheds_insitu: bool = True
+    #: switch per re-solve only the cells whose drive (:meth:`violations`) is at least this
+    #: fraction of the largest one [-]; 0: every cell the criteria ask to switch at once
+    relative_violation: float = 0.0
     #: the last band normals, (domain, damage, normals, radius): a cache, not a parameter
     _normals: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -236,6 +239,9 @@ class ContactRule:
             raise ValueError(f"topology.contact.radius = {self.radius!r}: must be finite and > 0")
         if self.max_iterations < 1:
             raise ValueError(f"topology.contact.max_iterations = {self.max_iterations!r}: must be >= 1")
+        if not 0.0 <= self.relative_violation < 1.0:
+            raise ValueError(f"topology.contact.relative_violation = {self.relative_violation!r}: "
+                             "must be in [0, 1)")
 
     # -- what the controller writes --------------------------------------------------------
     @staticmethod
@@ -263,6 +269,17 @@ class ContactRule:
 
     def wanted_open(self, controller: Any) -> NDArray[np.bool_]:
         """The open set the current (frozen-pressure) state asks for."""
+        now, opening, closing = self.violations(controller)
+        return (now | (opening >= 0.0)) & ~(closing > 0.0)
+
+    def violations(self, controller: Any) -> tuple[NDArray[np.bool_], Array, Array]:
+        """(open now, opening drive, closing drive) per cell [Pa].
+
+        The opening drive is s_c for the closed damaged cells and −∞ elsewhere: a cell opens
+        where it is ≥ 0. The closing drive is −(λ + 2μ) n·e·n for the open cells (the normal
+        stress the interpenetration would carry in rock) and −∞ elsewhere: a cell closes where
+        it is > 0.
+        """
         sim, e, p, s0 = self._state(controller)
         dmg = controller._damage
         now = self.open_set(dmg, sim)
@@ -270,9 +287,9 @@ class ContactRule:
         n = self.normals(controller)
         s_c = normal_component(effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=s0), n) \
             + (1.0 - mat.alpha) * p
-        opens = dmg & ~now & (s_c >= 0.0)
-        closes = now & (normal_component(e, n) < 0.0)
-        return (now | opens) & ~closes
+        opening = np.where(dmg & ~now, s_c, -np.inf)
+        closing = np.where(now, -(mat.lam + 2.0 * mat.mu) * normal_component(e, n), -np.inf)
+        return now, opening, closing
 
     def normals(self, controller: Any) -> Array:
         """:func:`band_normals` of the controller's damage, computed once per damage mask and
@@ -298,6 +315,17 @@ class ContactRule:
         return max_principal(sig) + (1.0 - mat.alpha) * p_cell < 0.0
 
     # -- the iteration ---------------------------------------------------------------------
+    def _next_open_set(self, controller: Any, free: NDArray[np.bool_]) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """(open now, open set of the next re-solve): cells not ``free`` are closed; of the
+        others those the criteria ask to switch, or with ``relative_violation`` only the most
+        violated of them."""
+        now, opening, closing = self.violations(controller)
+        drive = np.where(now, closing, opening)
+        switch = np.where(now, closing > 0.0, opening >= 0.0) & free
+        if self.relative_violation > 0.0 and switch.any():
+            switch &= drive >= self.relative_violation * drive[switch].max()
+        return now, np.where(switch, ~now, now) & free
+
     def update(self, controller: Any) -> int:
         """Switch cells and re-solve at frozen pressure until the open set is stable.
 
@@ -309,8 +337,7 @@ class ContactRule:
         counts: list[int] = []
         for it in range(self.max_iterations + 1):
             sim = controller.simulation
-            now = self.open_set(controller._damage, sim)
-            want = self.wanted_open(controller) & (switches < 2)
+            now, want = self._next_open_set(controller, switches < 2)
             switches += want != now
             counts.append(int(np.count_nonzero(want != now)))
             if np.array_equal(want, now):

@@ -304,10 +304,30 @@ def test_band_normals_after_a_change_equal_a_full_pass_bit_for_bit():
 
 
 @pytest.mark.parametrize(("kw", "match"), [({"radius": 0.0}, "radius = 0.0"),
-                                           ({"max_iterations": 0}, "max_iterations = 0")])
+                                           ({"max_iterations": 0}, "max_iterations = 0"),
+                                           ({"relative_violation": 1.0}, r"violation = 1.0: must be in \[0, 1\)"),
+                                           ({"relative_violation": -0.1}, "relative_violation = -0.1")])
 def test_contact_rule_rejects_bad_settings(kw, match):
     with pytest.raises(ValueError, match=match):
         ContactRule(**kw)
+
+
+def test_next_open_set_switches_all_violated_cells_or_only_the_most_violated():
+    # cells: 0 open, wants to close by 4 Pa; 1 closed, opens by 10 Pa; 2 closed, opens by 1 Pa;
+    # 3 open, fine; 4 closed, stays shut (s_c < 0); 5 open but held (switched twice)
+    now = np.array([True, False, False, True, False, True])
+    opening = np.array([-np.inf, 10.0, 1.0, -np.inf, -3.0, -np.inf])
+    closing = np.array([4.0, -np.inf, -np.inf, -2.0, -np.inf, -1.0])
+    free = np.array([True, True, True, True, True, False])
+
+    class Fixed(ContactRule):
+        def violations(self, controller):
+            return now, opening, closing
+
+    _, all_at_once = Fixed()._next_open_set(None, free)
+    assert all_at_once.tolist() == [False, True, True, True, False, False]
+    _, worst = Fixed(relative_violation=0.5)._next_open_set(None, free)  # drives ≥ 5 Pa switch
+    assert worst.tolist() == [True, True, False, True, False, False]
 
 
 def test_scene_key_open_builds_a_controller_with_the_rule():
