@@ -30,11 +30,14 @@ import cProfile
 import dataclasses
 import functools
 import io
+import json
 import pickle
 import pstats
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -86,6 +89,144 @@ def load_state(path: Path):
     return scene, ctl
 
 
+def _angle_deg(u: np.ndarray, v: np.ndarray) -> float:
+    """Angle between two directions [deg]; nan if either is zero."""
+    nu, nv = float(np.hypot(*u)), float(np.hypot(*v))
+    if nu == 0 or nv == 0:
+        return float("nan")
+    return float(np.degrees(np.arccos(np.clip(np.dot(u, v) / (nu * nv), -1.0, 1.0))))
+
+
+class RefinementTrace:
+    """Why each refinement happens: wraps ``topology.refine.refine_around`` and records, for every
+    call that refines, the tips of ω (clusters of its cells closer than 2d), the distance of each
+    tip to the points refined around before (in this run), the nearest coarse cell that triggered
+    it, and the angle between the track direction (from the damage behind) and the direction to
+    the candidate cells ω* = {D_T F < 0} ahead of the tip (within ``ahead`` of it)."""
+
+    def __init__(self) -> None:
+        self.rows: list[dict] = []
+        self._seen = np.empty((0, 2))
+
+    def install(self) -> None:
+        import topology.refine as tr
+
+        inner = tr.refine_around
+
+        def traced(controller, omega, td=None):
+            row = self._before(controller, omega, td)
+            res = inner(controller, omega, td)
+            if res is not None:
+                row["cells_after"] = int(res.simulation.domain.n_cells)
+                self.rows.append(row)
+                self._seen = np.vstack([self._seen, row.pop("_points")])
+            return res
+
+        tr.refine_around = traced
+
+    def _before(self, controller, omega, td) -> dict:
+        from scipy.spatial import cKDTree
+
+        from topology.refine import refinement_lengths, refinement_points
+
+        L = refinement_lengths(controller.settings)
+        dom = controller.simulation.domain
+        c = dom.centroids
+        pts = c[omega]
+        points = refinement_points(controller, omega, td)
+        coarse = np.flatnonzero(dom.h_cells() > L.size * (1 + 1e-9))
+        d_coarse, j = cKDTree(c[coarse]).query(pts, k=1)
+        tips = _clusters(pts, 2.0 * L.diameter)
+        behind = c[np.asarray(controller._damage, bool) & ~omega]
+        star = ((controller.topological_derivative() if td is None else td) < 0) & ~omega
+        out = []
+        for t in tips:
+            centre = pts[t].mean(axis=0)
+            near_b = behind[np.hypot(*(behind - centre).T) <= 4.0 * L.diameter] if behind.size else behind
+            track = centre - near_b.mean(axis=0) if len(near_b) else np.zeros(2)
+            near_s = c[star][np.hypot(*(c[star] - centre).T) <= L.ahead] if star.any() else np.empty((0, 2))
+            to_star = near_s.mean(axis=0) - centre if len(near_s) else np.zeros(2)
+            k = int(np.argmin(d_coarse[t]))
+            trig = c[coarse[j[t][k]]] - pts[t][k]
+            prev = float(cKDTree(self._seen).query(centre)[0]) if self._seen.size else float("inf")
+            out.append({"centre": centre.round(4).tolist(), "prev_dist_d": prev / L.diameter,
+                        "coarse_dist_d": float(d_coarse[t][k]) / L.diameter,
+                        "track_vs_trigger_deg": _angle_deg(track, trig),
+                        "track_vs_candidates_deg": _angle_deg(track, to_star), "candidates_near": len(near_s)})
+        return {"step": len(controller.mesh_history), "event": len(controller.events), "cells": int(dom.n_cells),
+                "omega": int(omega.sum()),
+                "tips": out, "_points": points}
+
+    def summary(self) -> str:
+        tips = [t for r in self.rows for t in r["tips"]]
+        if not tips:
+            return "refinement trace: no refinement"
+        d = _median_finite([t["prev_dist_d"] for t in tips])
+        a = _median_finite([t["track_vs_candidates_deg"] for t in tips])
+        on = sum(t["prev_dist_d"] <= 1.0 for t in tips)
+        return (f"refinement trace: {len(self.rows)} refinements, {len(tips)} tips; median distance of a tip to "
+                f"the points refined before {d:.2f} d ({on} tips within 1 d); median angle track / candidates "
+                f"{a:.0f} deg")
+
+
+def _median_finite(v: list[float]) -> float:
+    a = np.asarray([x for x in v if np.isfinite(x)], dtype=float)
+    return float(np.median(a)) if a.size else float("nan")
+
+
+def _clusters(pts: np.ndarray, gap: float) -> list[np.ndarray]:
+    """Indices of the clusters of ``pts`` (points closer than ``gap`` are in one), as ``ahead_points``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(pts).query_pairs(gap, output_type="ndarray")
+    n = pts.shape[0]
+    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    k, lab = connected_components(g, directed=False)
+    return [np.flatnonzero(lab == i) for i in range(k)]
+
+
+def _nucleated_points(path: Path) -> np.ndarray:
+    """Centroids (n, 2) of every cell nucleated in the profiled steps of a ``--trace-refinements`` file."""
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    pts = [np.asarray(r["centroids"], dtype=float).reshape(-1, 2) for r in rows if "centroids" in r]
+    return np.vstack(pts) if pts else np.empty((0, 2))
+
+
+def compare_traces(a: Path, b: Path, diameter: float) -> str:
+    """How far apart the nucleated cells of two traces are: for the cells of each, the distance to
+    the nearest nucleated cell of the other, in inclusion diameters (median, 95th percentile,
+    largest) and the share within one diameter."""
+    from scipy.spatial import cKDTree
+
+    pa, pb = _nucleated_points(a), _nucleated_points(b)
+    if pa.size == 0 or pb.size == 0:
+        return f"compare: {pa.shape[0]} / {pb.shape[0]} nucleated cells, nothing to compare"
+    lines = [f"compare: {pa.shape[0]} nucleated cells in {a.name}, {pb.shape[0]} in {b.name}"]
+    for name, x, y in ((a.name, pa, pb), (b.name, pb, pa)):
+        dist = cKDTree(y).query(x)[0] / diameter
+        lines.append(f"  {name} to the other: median {np.median(dist):.2f} d, 95 % {np.percentile(dist, 95):.2f} d, "
+                     f"max {dist.max():.2f} d, within 1 d {100 * np.mean(dist <= 1.0):.1f} %")
+    return "\n".join(lines)
+
+
+def _profiled_settings(settings, max_nucleations: int | None, refinement: list[str]):
+    """``settings`` with the cap of nucleations and the ``KEY=VALUE`` refinement settings replaced."""
+    if max_nucleations is not None:
+        settings = dataclasses.replace(settings, max_inner_iterations=max_nucleations)
+    kw = {}
+    for item in refinement:
+        key, _, value = item.partition("=")
+        try:
+            kw[key] = json.loads(value)  # numbers, true/false, null
+        except json.JSONDecodeError:
+            kw[key] = value  # a word
+    if kw:
+        settings = dataclasses.replace(settings, refinement=dataclasses.replace(settings.refinement, **kw))
+    return settings
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", default="insitu_uniaxial")
@@ -97,7 +238,21 @@ def main(argv: list[str] | None = None) -> int:
                     help="continue from a --save-state file (--scene and --from-step are ignored)")
     ap.add_argument("--max-nucleations", type=int, default=None,
                     help="cap of nucleations per profiled step (topology.max_inner_iterations)")
+    ap.add_argument("--trace-refinements", type=Path, default=None,
+                    help="write why each refinement of the profiled steps happened (JSON lines) to this file")
+    ap.add_argument("--refinement", action="append", default=[], metavar="KEY=VALUE",
+                    help="a topology.refinement setting for the profiled steps (SI value), repeatable")
+    ap.add_argument("--compare-traces", type=Path, nargs=2, default=None, metavar=("A", "B"),
+                    help="compare the nucleated cells of two --trace-refinements files of the same steps and exit "
+                         "(distances in inclusion diameters of --scene)")
     a = ap.parse_args(argv)
+    if a.compare_traces is not None:
+        import topology
+        from coupler.scene import load_scene
+
+        d = topology.settings_from_scene(load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])).diameter
+        print(compare_traces(*a.compare_traces, diameter=d))
+        return 0
     if a.load_state is not None:
         a.from_step = 0
     if a.steps < 1 or not (0 <= a.from_step < a.steps):
@@ -113,13 +268,18 @@ def main(argv: list[str] | None = None) -> int:
 
         scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])
         ctl = topology.build_controller(scene, build_simulation(scene))
+    trace = RefinementTrace() if a.trace_refinements is not None else None
+    n_events = 0  # events before the profiled steps
     sim = ctl.simulation
     done = len(ctl.mesh_history) - 1 if a.load_state is not None else 0  # steps before this run
     prof = cProfile.Profile(time.process_time)
     for k in range(a.steps):
         t1, c1 = time.perf_counter(), time.process_time()
-        if k == a.from_step and a.max_nucleations is not None:
-            ctl.settings = dataclasses.replace(ctl.settings, max_inner_iterations=a.max_nucleations)
+        if k == a.from_step:
+            ctl.settings = _profiled_settings(ctl.settings, a.max_nucleations, a.refinement)
+            n_events = len(ctl.events)
+            if trace is not None:
+                trace.install()
         if k >= a.from_step:
             prof.enable()
         report = sim.step(scene.time.dt)
@@ -127,9 +287,15 @@ def main(argv: list[str] | None = None) -> int:
         prof.disable()
         sim = ctl.simulation
         print(f"step {done + k + 1}: wall {time.perf_counter() - t1:.2f} s, CPU {time.process_time() - c1:.2f} s, "
-              f"events {len(ctl.events)}, refinements {ctl.refinements}, cells {sim.domain.n_cells}", flush=True)
+              f"events {len(ctl.events)}, refinements {ctl.refinements}, cells {sim.domain.n_cells}, "
+              f"band length {ctl.damaged_length:.4f} m", flush=True)
     if a.save_state is not None:
         save_state(a.save_state, scene, ctl)
+    if trace is not None:
+        events = [{"event": i, "step": len(ctl.mesh_history), "cells": int(e.cells.size),
+                   "centroids": e.centroids.round(4).tolist()} for i, e in enumerate(ctl.events) if i >= n_events]
+        a.trace_refinements.write_text("".join(json.dumps(r) + "\n" for r in trace.rows + events))
+        print(trace.summary())
     stats = pstats.Stats(prof)
     if a.dump is not None:
         stats.dump_stats(a.dump)

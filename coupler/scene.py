@@ -957,7 +957,10 @@ class TopologyRefinement:
     When a cell coarser than ``size`` lies within ``trigger`` of a cell about to be nucleated,
     cells within ``radius`` of those cells and of a straight track of length ``ahead`` ahead of
     each tip are refined until their longest edge is ≤ ``size``. Defaults (None) are the
-    controller's: size δ/4, radius 2.5d, ahead 10d, trigger 1.5d.
+    controller's: size δ/4, radius 2.5d, ahead 10d, trigger 1.5d. ``direction`` says where the
+    track points (``damage``: away from the damage behind the tip; ``candidates``: toward the
+    candidate cells D_T F < 0 ahead of it); ``candidates`` also refines around the candidate cells
+    within that distance of the tip.
     """
 
     enabled: bool = param(Boolean(), False)
@@ -966,6 +969,10 @@ class TopologyRefinement:
     ahead: float | None = param(Quantity("m", gt=0), None, "length of the refined track ahead of each tip [m]")
     trigger: float | None = param(Quantity("m", gt=0), None, "refine when coarse cells lie this close [m]")
     max_cells: int = param(Integer(ge=1), 2_000_000, "never refine beyond this many cells")
+    direction: str = param(Choice(("damage", "candidates")), "damage",  # topology.controller.TRACK_DIRECTIONS
+                           "track direction: from the damage behind the tip, or toward the candidates D_T F < 0")
+    candidates: float | None = param(Quantity("m", gt=0), None,
+                                     "also refine around the candidate cells D_T F < 0 this close to the tip [m]")
 
 
 @dataclass(frozen=True, kw_only=True)

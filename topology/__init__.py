@@ -99,7 +99,8 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
     ``unilateral`` (no nucleation where tr e ≤ 0; default: on when damaged cells shed a
     compressive in-situ stress, see docs/topology.md), ``max_inner_iterations``, and ``refinement``
     with ``enabled``, ``size`` [m],
-    ``radius`` [m], ``max_cells``. δ is ``fault.width`` (or ``topology.delta``).
+    ``radius`` [m], ``ahead`` [m], ``trigger`` [m], ``max_cells``, ``direction`` and
+    ``candidates`` [m]. δ is ``fault.width`` (or ``topology.delta``).
     """
     topo = _get(scene, "topology", None)
     if topo is None or not bool(_get(topo, "enabled", True)):
@@ -112,7 +113,8 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
     refinement = RefinementSettings(
         enabled=bool(_get(ref, "enabled", False)) if ref is not None else False,
         size=_first(ref, ("size",)), radius=_first(ref, ("radius",)), trigger=_first(ref, ("trigger",)),
-        ahead=_first(ref, ("ahead",)),
+        ahead=_first(ref, ("ahead",)), candidates=_first(ref, ("candidates",)),
+        direction=str(_get(ref, "direction", "damage")) if ref is not None else "damage",
         max_cells=int(_get(ref, "max_cells", 2_000_000)) if ref is not None else 2_000_000)
     kw: dict[str, Any] = {
         "fracture_energy": float(_get(topo, "fracture_energy")),

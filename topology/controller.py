@@ -104,6 +104,10 @@ Array = NDArray[np.float64]
 # ---------------------------------------------------------------------------------------------
 # settings, events, state
 # ---------------------------------------------------------------------------------------------
+#: the choices of :attr:`RefinementSettings.direction`
+TRACK_DIRECTIONS: tuple[str, ...] = ("damage", "candidates")
+
+
 @dataclass(frozen=True, kw_only=True)
 class RefinementSettings:
     """Crack-tip refinement (Algorithm 1, line 6).
@@ -129,14 +133,25 @@ class RefinementSettings:
     trigger: float | None = None
     #: never refine beyond this many cells [-]
     max_cells: int = 2_000_000
+    #: where the track ahead of a tip points: ``"damage"``, from the damaged cells behind the tip
+    #: to the tip; ``"candidates"``, from the tip to the candidate cells ω* = {D_T F < 0} ahead of
+    #: it (where the topological derivative says the crack goes; the damage behind when there are
+    #: none)
+    direction: str = "damage"
+    #: also refine around the candidate cells ω* within this distance of the cells about to be
+    #: nucleated [m]; None: not
+    candidates: float | None = None
 
     def __post_init__(self) -> None:
-        for k in ("size", "radius", "trigger", "ahead"):
+        for k in ("size", "radius", "trigger", "ahead", "candidates"):
             v = getattr(self, k)
-            if v is not None and not (math.isfinite(v) and v > 0):
+            if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"topology.refinement.{k} = {v!r}: must be finite and > 0")
         if self.max_cells < 1:
             raise ValueError(f"topology.refinement.max_cells = {self.max_cells!r}: must be >= 1")
+        if self.direction not in TRACK_DIRECTIONS:
+            raise ValueError(f"topology.refinement.direction = {self.direction!r}: must be one of "
+                             f"{', '.join(map(repr, TRACK_DIRECTIONS))}")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -904,7 +919,7 @@ class TopologyController:
 
         for _ in range(4):
             _, omega = self._select(td, td < 0)  # the same cells the nucleation will take
-            res = refine_around(self, omega)
+            res = refine_around(self, omega, td)
             if res is None:
                 break
             self._adopt(res)

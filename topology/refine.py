@@ -53,14 +53,18 @@ from components.materials import PoroMaterial
 from components.mesh import Domain
 
 __all__ = [
+    "RefinementLengths",
     "RefinementResult",
     "ahead_points",
+    "candidate_points",
     "interpolate_p1",
     "locate_points",
     "rebuild_simulation",
     "refine_around",
     "refine_mesh_near",
     "refined_cells",
+    "refinement_lengths",
+    "refinement_points",
     "split_cells",
     "transfer_domain",
 ]
@@ -156,13 +160,15 @@ def split_cells(parent: NDArray[np.int64], n_old: int) -> NDArray[np.int64]:
 
 
 def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length: float,
-                 spacing: float) -> Array:
+                 spacing: float, toward: Array | None = None) -> Array:
     """Points on a straight track of ``length`` ahead of each cluster of ``tips`` (n, 2).
 
     ``tips`` are the centroids of the cells about to be nucleated; points closer than ``gap``
     form one cluster (one crack tip). Its direction of growth points from the mean of the
-    damaged centroids ``behind`` within ``reach`` of the cluster's centre to that centre; a
-    cluster with no damage behind it gets no track. The track is sampled every ``spacing``.
+    damaged centroids ``behind`` within ``reach`` of the cluster's centre to that centre; with
+    ``toward`` (the centroids of the candidate cells ω*), from the centre to the mean of those
+    within ``reach`` of it (where there are none, from the damage behind). A cluster with no
+    direction gets no track. The track is sampled every ``spacing``.
 
     Examples
     --------
@@ -170,32 +176,45 @@ def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length
     >>> behind = np.array([[0.0, 0.0], [0.5, 0.0]])
     >>> ahead_points(tips, behind, gap=0.1, reach=1.0, length=1.0, spacing=0.5).tolist()
     [[1.5, 0.0], [2.0, 0.0]]
+    >>> ahead_points(tips, behind, gap=0.1, reach=1.0, length=1.0, spacing=0.5,
+    ...              toward=np.array([[1.0, 0.5]])).tolist()
+    [[1.0, 0.5], [1.0, 1.0]]
     """
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
     tips = np.atleast_2d(np.asarray(tips, dtype=float))
     behind = np.asarray(behind, dtype=float).reshape(-1, 2)
-    if tips.shape[0] == 0 or behind.shape[0] == 0 or length <= 0:
+    ahead = np.asarray(toward, dtype=float).reshape(-1, 2) if toward is not None else np.empty((0, 2))
+    if tips.shape[0] == 0 or (behind.shape[0] == 0 and ahead.shape[0] == 0) or length <= 0:
         return np.empty((0, 2))
     pairs = cKDTree(tips).query_pairs(gap, output_type="ndarray")
     n = tips.shape[0]
     graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
     n_comp, label = connected_components(graph, directed=False)
-    back = cKDTree(behind)
+    trees = [(cKDTree(pts), pts, sign) for pts, sign in ((ahead, 1.0), (behind, -1.0)) if pts.shape[0]]
     s = np.arange(1, int(np.floor(length / spacing + 1e-9)) + 1) * spacing
     out = []
     for i in range(n_comp):
         centre = tips[label == i].mean(axis=0)
-        near = back.query_ball_point(centre, reach)
+        v = _growth_direction(centre, trees, reach)
+        if v is not None:
+            out.append(centre + np.outer(s, v))
+    return np.vstack(out) if out else np.empty((0, 2))
+
+
+def _growth_direction(centre: Array, trees: list[tuple[Any, Array, float]], reach: float) -> Array | None:
+    """Unit vector from ``centre`` to the mean of the first points (in ``trees``: KD-tree, points,
+    sign; +1: ahead, −1: behind) with any within ``reach``; None if none gives a direction."""
+    for tree, pts, sign in trees:
+        near = tree.query_ball_point(centre, reach)
         if not near:
             continue
-        v = centre - behind[near].mean(axis=0)
+        v = sign * (pts[near].mean(axis=0) - centre)
         norm = float(np.hypot(v[0], v[1]))
-        if norm <= 1e-12 * reach:
-            continue
-        out.append(centre + np.outer(s, v / norm))
-    return np.vstack(out) if out else np.empty((0, 2))
+        if norm > 1e-12 * reach:
+            return v / norm
+    return None
 
 
 def transfer_domain(old: Domain, mesh: MeshTri) -> tuple[Domain, NDArray[np.int64]]:
@@ -418,31 +437,82 @@ def _coarse_cell_near(centroids: Array, h: Array, pts: Array, *, size: float, tr
     return bool(np.any(dist <= trigger))
 
 
-def refine_around(controller: Any, omega: NDArray[np.bool_]) -> RefinementResult | None:
+@dataclass(frozen=True, kw_only=True)
+class RefinementLengths:
+    """The lengths of :func:`refine_around` with the controller's defaults resolved [m]."""
+
+    size: float
+    radius: float
+    trigger: float
+    ahead: float
+    diameter: float
+    #: reach of the candidate cells refined around; 0: none
+    candidates: float
+
+
+def refinement_lengths(settings: Any) -> RefinementLengths:
+    """Resolved refinement lengths of :class:`topology.controller.TopologySettings` ``settings``."""
+    rs, d = settings.refinement, settings.diameter
+    return RefinementLengths(size=rs.size if rs.size is not None else settings.delta / 4.0,
+                             radius=rs.radius if rs.radius is not None else 2.5 * d,
+                             trigger=rs.trigger if rs.trigger is not None else 1.5 * d,
+                             ahead=rs.ahead if rs.ahead is not None else 10.0 * d, diameter=d,
+                             candidates=rs.candidates or 0.0)
+
+
+def candidate_points(centroids: Array, candidates: NDArray[np.bool_], pts: Array, reach: float) -> Array:
+    """Centroids of the ``candidates`` cells within ``reach`` of any of ``pts`` (n, 2).
+
+    >>> c = np.array([[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]])
+    >>> candidate_points(c, np.array([False, True, True]), np.array([[0.0, 0.0]]), 1.5).tolist()
+    [[1.0, 0.0]]
+    """
+    cand = centroids[candidates]
+    if cand.shape[0] == 0 or reach <= 0 or pts.shape[0] == 0:
+        return np.empty((0, 2))
+    dist, _ = cKDTree(pts).query(cand, k=1, distance_upper_bound=2.0 * reach)  # inf beyond
+    return cand[dist <= reach]
+
+
+def refinement_points(controller: Any, omega: NDArray[np.bool_], td: Array | None = None) -> Array:
+    """Points (n, 2) around which :func:`refine_around` refines for the cells ``omega``: their
+    centroids, the track ahead of each tip (:func:`ahead_points`, in the settings' ``direction``)
+    and, with ``candidates``, the candidate cells ω* = {``td`` < 0} within that reach of ``omega``.
+    ``td``: D_T F on the current mesh (computed if needed and not given)."""
+    rs = controller.settings.refinement
+    L = refinement_lengths(controller.settings)
+    centroids = controller.simulation.domain.centroids
+    pts = centroids[omega]
+    behind = centroids[np.asarray(controller._damage, bool) & ~omega]
+    star = None
+    if rs.direction == "candidates" or L.candidates > 0:
+        star = (controller.topological_derivative() if td is None else np.asarray(td)) < 0
+        star &= ~omega
+    toward = centroids[star] if rs.direction == "candidates" else None
+    track = ahead_points(pts, behind, gap=2.0 * L.diameter, reach=4.0 * L.diameter, length=L.ahead,
+                         spacing=0.5 * L.diameter, toward=toward)
+    near = candidate_points(centroids, star, pts, L.candidates) if L.candidates > 0 else np.empty((0, 2))
+    return np.vstack([pts, track, near])
+
+
+def refine_around(controller: Any, omega: NDArray[np.bool_], td: Array | None = None) -> RefinementResult | None:
     """Refine around the cells ``omega`` of ``controller.simulation``; None if nothing changed.
 
     Nothing happens unless a cell coarser than the target size lies within the trigger
-    distance of ``omega``; then everything within the radius is refined.
+    distance of ``omega``; then everything within the radius of :func:`refinement_points`
+    is refined. ``td``: D_T F on the current mesh, if known (read for the candidate cells).
     """
-    s = controller.settings
-    rs = s.refinement
-    size = rs.size if rs.size is not None else s.delta / 4.0
-    radius = rs.radius if rs.radius is not None else 2.5 * s.diameter
-    trigger = rs.trigger if rs.trigger is not None else 1.5 * s.diameter
+    rs = controller.settings.refinement
+    L = refinement_lengths(controller.settings)
     sim = controller.simulation
     dom = sim.domain
     if not omega.any() or dom.n_cells >= rs.max_cells:
         return None
     centroids = dom.centroids
-    pts = centroids[omega]
-    if not _coarse_cell_near(centroids, dom.h_cells(), pts, size=size, trigger=trigger):
+    if not _coarse_cell_near(centroids, dom.h_cells(), centroids[omega], size=L.size, trigger=L.trigger):
         return None
-    ahead = rs.ahead if rs.ahead is not None else 10.0 * s.diameter
-    behind = centroids[np.asarray(controller._damage, bool) & ~omega]
-    track = ahead_points(pts, behind, gap=2.0 * s.diameter, reach=4.0 * s.diameter, length=ahead,
-                         spacing=0.5 * s.diameter)
-    mesh = refine_mesh_near(dom.mesh, np.vstack([pts, track]), radius=max(radius, trigger), size=size,
-                            max_cells=rs.max_cells)
+    mesh = refine_mesh_near(dom.mesh, refinement_points(controller, omega, td), radius=max(L.radius, L.trigger),
+                            size=L.size, max_cells=rs.max_cells)
     if mesh.t.shape[1] == dom.n_cells:
         return None
     new_dom, parent = transfer_domain(dom, mesh)
