@@ -154,19 +154,45 @@ class RefinementTrace:
                         "track_vs_trigger_deg": _angle_deg(track, trig),
                         "track_vs_candidates_deg": _angle_deg(track, to_star), "candidates_near": len(near_s)})
         return {"step": len(controller.mesh_history), "event": len(controller.events), "cells": int(dom.n_cells),
+                "diameter": L.diameter,
                 "omega": int(omega.sum()),
                 "tips": out, "_points": points}
 
     def summary(self) -> str:
-        tips = [t for r in self.rows for t in r["tips"]]
-        if not tips:
-            return "refinement trace: no refinement"
-        d = _median_finite([t["prev_dist_d"] for t in tips])
-        a = _median_finite([t["track_vs_candidates_deg"] for t in tips])
-        on = sum(t["prev_dist_d"] <= 1.0 for t in tips)
-        return (f"refinement trace: {len(self.rows)} refinements, {len(tips)} tips; median distance of a tip to "
-                f"the points refined before {d:.2f} d ({on} tips within 1 d); median angle track / candidates "
-                f"{a:.0f} deg")
+        return trace_summary(self.rows)
+
+
+def _read_trace(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def trace_summary(rows: list[dict]) -> str:
+    """Why the refinements of a trace happened. A tip whose own cells include a coarse cell (the
+    trigger distance 0) is a *coarse candidate*: an ω* cell coarser than the target size selected as
+    a front of its own; the other tips count as *near coarse* if a coarse cell lies within 1.5 d
+    (the default trigger). For each coarse candidate: was a cell within 1 d of it nucleated by the
+    nucleation that followed the refinement (the events of the trace)?"""
+    refs = [r for r in rows if "tips" in r]
+    tips = [t for r in refs for t in r["tips"]]
+    if not tips:
+        return "refinement trace: no refinement"
+    events = {r["event"]: np.asarray(r["centroids"], dtype=float).reshape(-1, 2) for r in rows if "centroids" in r}
+    d = _median_finite([t["prev_dist_d"] for t in tips if t["coarse_dist_d"] > 0])
+    a = _median_finite([t["track_vs_candidates_deg"] for t in tips])
+    on = sum(t["prev_dist_d"] <= 1.0 for t in tips if t["coarse_dist_d"] > 0)
+    lone = [(r, t) for r in refs for t in r["tips"] if t["coarse_dist_d"] == 0]
+    only_lone = sum(all(t["coarse_dist_d"] == 0 or t["coarse_dist_d"] > 1.5 for t in r["tips"]) for r in refs)
+    taken = 0
+    for r, t in lone:
+        ev = events.get(r["event"])
+        if ev is not None and ev.size and np.min(np.hypot(*(ev - np.asarray(t["centre"])).T)) <= 1.0 * r["diameter"]:
+            taken += 1
+    lone_d = _median_finite([t["prev_dist_d"] for _, t in lone])
+    return (f"refinement trace: {len(refs)} refinements, {len(tips)} tips ({len(tips) - len(lone)} crack tips, "
+            f"{len(lone)} coarse candidates); {only_lone} refinements had no crack tip within 1.5 d of a coarse "
+            f"cell; crack tips: median distance to the points refined before {d:.2f} d ({on} within 1 d), "
+            f"median angle track / candidates {a:.0f} deg; coarse candidates: median distance to the points "
+            f"refined before {lone_d:.1f} d, nucleated (a cell within 1 d) after their refinement: {taken}")
 
 
 def _median_finite(v: list[float]) -> float:
@@ -175,21 +201,16 @@ def _median_finite(v: list[float]) -> float:
 
 
 def _clusters(pts: np.ndarray, gap: float) -> list[np.ndarray]:
-    """Indices of the clusters of ``pts`` (points closer than ``gap`` are in one), as ``ahead_points``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
+    """Indices of the clusters of ``pts`` (one crack tip each), as :func:`topology.refine.ahead_points`."""
+    from topology.refine import tip_clusters
 
-    pairs = cKDTree(pts).query_pairs(gap, output_type="ndarray")
-    n = pts.shape[0]
-    g = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    k, lab = connected_components(g, directed=False)
-    return [np.flatnonzero(lab == i) for i in range(k)]
+    n, label = tip_clusters(pts, gap)
+    return [np.flatnonzero(label == i) for i in range(n)]
 
 
 def _nucleated_points(path: Path) -> np.ndarray:
     """Centroids (n, 2) of every cell nucleated in the profiled steps of a ``--trace-refinements`` file."""
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    rows = _read_trace(path)
     pts = [np.asarray(r["centroids"], dtype=float).reshape(-1, 2) for r in rows if "centroids" in r]
     return np.vstack(pts) if pts else np.empty((0, 2))
 
@@ -208,6 +229,26 @@ def compare_traces(a: Path, b: Path, diameter: float) -> str:
         dist = cKDTree(y).query(x)[0] / diameter
         lines.append(f"  {name} to the other: median {np.median(dist):.2f} d, 95 % {np.percentile(dist, 95):.2f} d, "
                      f"max {dist.max():.2f} d, within 1 d {100 * np.mean(dist <= 1.0):.1f} %")
+    return "\n".join(lines)
+
+
+def compare_damage(a, b) -> str:
+    """How far apart the damage of two controllers (saved states, possibly on different meshes) is:
+    the band length |ω|/δ of each and the length of each's damage farther than 1 d and 3 d from
+    any damaged cell of the other (d the inclusion diameter)."""
+    from scipy.spatial import cKDTree
+
+    s = a.settings
+    ma, mb = (c.damage > 0.5 for c in (a, b))
+    ca, cb = a.simulation.domain.centroids[ma], b.simulation.domain.centroids[mb]
+    aa, ab = a.simulation.domain.areas[ma], b.simulation.domain.areas[mb]
+    lines = [f"damage: band length {a.damaged_length:.4f} m and {b.damaged_length:.4f} m "
+             f"({ca.shape[0]} and {cb.shape[0]} cells)"]
+    for name, x, w, y in (("first", ca, aa, cb), ("second", cb, ab, ca)):
+        dist = cKDTree(y).query(x)[0] / s.diameter
+        far1, far3 = (float(w[dist > k].sum()) / s.delta for k in (1.0, 3.0))
+        lines.append(f"  {name}: {far1:.4f} m of band farther than 1 d from the other's damage, {far3:.4f} m "
+                     f"farther than 3 d; largest distance {dist.max():.2f} d")
     return "\n".join(lines)
 
 
@@ -242,16 +283,25 @@ def main(argv: list[str] | None = None) -> int:
                     help="write why each refinement of the profiled steps happened (JSON lines) to this file")
     ap.add_argument("--refinement", action="append", default=[], metavar="KEY=VALUE",
                     help="a topology.refinement setting for the profiled steps (SI value), repeatable")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="scene override (as tdfrac run --set), for a run from the start")
     ap.add_argument("--compare-traces", type=Path, nargs=2, default=None, metavar=("A", "B"),
                     help="compare the nucleated cells of two --trace-refinements files of the same steps and exit "
                          "(distances in inclusion diameters of --scene)")
+    ap.add_argument("--compare-states", type=Path, nargs=2, default=None, metavar=("A", "B"),
+                    help="compare the damage of two --save-state files and exit")
     a = ap.parse_args(argv)
+    if a.compare_states is not None:
+        print(compare_damage(*(load_state(path)[1] for path in a.compare_states)))
+        return 0
     if a.compare_traces is not None:
         import topology
         from coupler.scene import load_scene
 
         d = topology.settings_from_scene(load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])).diameter
         print(compare_traces(*a.compare_traces, diameter=d))
+        for path in a.compare_traces:
+            print(f"{path.name}: {trace_summary(_read_trace(path))}")
         return 0
     if a.load_state is not None:
         a.from_step = 0
@@ -266,7 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         from coupler.build import build_simulation
         from coupler.scene import load_scene
 
-        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])
+        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", a.overrides)
         ctl = topology.build_controller(scene, build_simulation(scene))
     trace = RefinementTrace() if a.trace_refinements is not None else None
     n_events = 0  # events before the profiled steps

@@ -66,6 +66,7 @@ __all__ = [
     "refinement_lengths",
     "refinement_points",
     "split_cells",
+    "tip_clusters",
     "transfer_domain",
 ]
 
@@ -159,6 +160,23 @@ def split_cells(parent: NDArray[np.int64], n_old: int) -> NDArray[np.int64]:
     return np.flatnonzero(np.bincount(parent, minlength=n_old) > 1)
 
 
+def tip_clusters(tips: Array, gap: float) -> tuple[int, NDArray[np.int64]]:
+    """Clusters of the points ``tips`` (n, 2): points closer than ``gap`` are in one; their number
+    and the cluster of every point.
+
+    >>> tip_clusters(np.array([[0.0, 0.0], [0.05, 0.0], [1.0, 0.0]]), 0.1)[1].tolist()
+    [0, 0, 1]
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    pairs = cKDTree(tips).query_pairs(gap, output_type="ndarray")
+    n = tips.shape[0]
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    n_comp, label = connected_components(graph, directed=False)
+    return int(n_comp), label
+
+
 def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length: float,
                  spacing: float, toward: Array | None = None) -> Array:
     """Points on a straight track of ``length`` ahead of each cluster of ``tips`` (n, 2).
@@ -180,18 +198,12 @@ def ahead_points(tips: Array, behind: Array, *, gap: float, reach: float, length
     ...              toward=np.array([[1.0, 0.5]])).tolist()
     [[1.0, 0.5], [1.0, 1.0]]
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     tips = np.atleast_2d(np.asarray(tips, dtype=float))
     behind = np.asarray(behind, dtype=float).reshape(-1, 2)
     ahead = np.asarray(toward, dtype=float).reshape(-1, 2) if toward is not None else np.empty((0, 2))
     if tips.shape[0] == 0 or (behind.shape[0] == 0 and ahead.shape[0] == 0) or length <= 0:
         return np.empty((0, 2))
-    pairs = cKDTree(tips).query_pairs(gap, output_type="ndarray")
-    n = tips.shape[0]
-    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    n_comp, label = connected_components(graph, directed=False)
+    n_comp, label = tip_clusters(tips, gap)
     trees = [(cKDTree(pts), pts, sign) for pts, sign in ((ahead, 1.0), (behind, -1.0)) if pts.shape[0]]
     s = np.arange(1, int(np.floor(length / spacing + 1e-9)) + 1) * spacing
     out = []

@@ -6,7 +6,9 @@ candidate cells ahead of it along a branch at 60°) the refined region covers th
 [TEST_2] ``candidates = R``: every candidate cell within R of the cells about to be nucleated lies
 in the refined region, and nothing beyond R plus the radius is refined;
 [TEST_3] the defaults refine around the same points as before (ω and the track from the damage);
-[TEST_4] bad values are refused with the key, the value and the allowed range, in the settings and
+[TEST_4] in the controller, refining the candidate cells keeps the critical pressure of a pressurised
+crack;
+[TEST_5] bad values are refused with the key, the value and the allowed range, in the settings and
 in the scene.
 """
 
@@ -117,6 +119,7 @@ def test_default_points_are_omega_and_the_track_from_the_damage_behind():
     want = np.vstack([c[omega], ahead_points(c[omega], c[ctl._damage & ~omega], gap=2 * D, reach=4 * D,
                                              length=L.ahead, spacing=D / 2)])
     np.testing.assert_array_equal(refinement_points(ctl, omega, None), want)
+    np.testing.assert_array_equal(refinement_points(ctl, omega, -np.ones_like(td)), want)  # D_T is not read
     # it points along +x (from the damage behind to the tip), exactly: the damage is symmetric in y
     assert np.all(want[omega.sum():, 0] > 0)
 
@@ -144,3 +147,32 @@ def test_scene_keys_reach_the_controller_and_bad_values_are_refused():
         load_scene(SCENES / "insitu_uniaxial.toml", ['topology.refinement.direction="ahead"'])
     with pytest.raises(SceneError, match=r"topology\.refinement\.candidates.*> 0"):
         load_scene(SCENES / "insitu_uniaxial.toml", ["topology.refinement.candidates=-1"])
+
+
+def refined_crack_critical_pressure(refinement: RefinementSettings):
+    """Critical pressure of the quasi-static pressurised crack on a coarse band refined on demand."""
+    from topology.griffith import CrackCase, crack_domain, pressurized_crack
+
+    case = CrackCase(a=0.2, delta=0.05, domain_factor=20)
+    coarse = crack_domain(case.a, case.delta, h_tip=case.delta / 2, h_band=case.delta / 2, domain_factor=20)
+    ctl = pressurized_crack(case, domain=coarse, refinement=refinement)
+    sim = ctl.simulation
+    for i in range(1, 5):
+        sim.step(0.5 * i - sim.time)
+        ctl.after_step(sim)
+        sim = ctl.simulation
+        if ctl.critical_pressure is not None:
+            break
+    return ctl
+
+
+def test_candidate_refinement_in_the_controller_keeps_the_critical_pressure():
+    base = refined_crack_critical_pressure(RefinementSettings(enabled=True))
+    cand = refined_crack_critical_pressure(RefinementSettings(enabled=True, candidates=0.5))
+    assert cand.refinements >= 1
+    assert cand.simulation.domain.n_cells > base.simulation.domain.n_cells  # the candidate cells are refined too
+    # p_c comes from D_T at the tip, which both meshes resolve at δ/4 before the first nucleation; the
+    # candidate cells only add refinement away from it (measured: equal to all digits here, 2e-6 in
+    # scenes/pressurized_crack.toml); 1e-4 leaves room for rounding of a different mesh, far below the
+    # 2 % at which refinement on demand matches a pre-refined mesh (tests/topology/test_refine.py)
+    assert cand.critical_pressure == pytest.approx(base.critical_pressure, rel=1e-4)
