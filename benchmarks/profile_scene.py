@@ -21,6 +21,21 @@ rounding), so a continued run is a cost proxy, not a bit-for-bit continuation.
 ``--max-nucleations`` lowers the cap of nucleations per step (``topology.max_inner_iterations``)
 for the profiled steps: a late step of the §6.1 scenes takes 100 nucleations and minutes, and its
 first few nucleations are the same path at the same mesh size.
+
+Why the refinements happen and what another refinement setting does::
+
+    python benchmarks/profile_scene.py --load-state /tmp/s82.pkl --steps 1 --trace-refinements base.jsonl
+    python benchmarks/profile_scene.py --load-state /tmp/s82.pkl --steps 1 --refinement candidates=0.3333 \
+        --trace-refinements cand.jsonl
+    python benchmarks/profile_scene.py --compare-traces base.jsonl cand.jsonl
+
+``--trace-refinements`` writes one JSON line per refinement of the profiled steps (the tips of ω,
+their distance to the points refined before, the nearest coarse cell, the candidate cells) and one
+per nucleation (its cells' centroids, how many are coarser than the target size), and prints
+:func:`trace_summary`. ``--refinement KEY=VALUE`` replaces a ``topology.refinement`` setting (SI
+value) for the profiled steps; ``--set`` is a scene override for a run from the start.
+``--compare-traces`` gives the distances between the nucleated cells of two traces of the same
+steps, ``--compare-states`` those between the damage of two saved states.
 """
 
 from __future__ import annotations
@@ -106,6 +121,7 @@ class RefinementTrace:
 
     def __init__(self) -> None:
         self.rows: list[dict] = []
+        self.coarse_nucleated: list[int] = []  # per nucleation: its cells coarser than the target size
         self._seen = np.empty((0, 2))
 
     def install(self) -> None:
@@ -123,6 +139,22 @@ class RefinementTrace:
             return res
 
         tr.refine_around = traced
+        self._count_coarse_nucleations()
+
+    def _count_coarse_nucleations(self) -> None:
+        """Record, at every nucleation, how many of its cells are coarser than the target size."""
+        from topology.controller import TopologyController
+        from topology.refine import refinement_lengths
+
+        inner = TopologyController._nucleate
+        coarse = self.coarse_nucleated
+
+        def nucleate(controller, omega, *args, **kwargs):
+            size = refinement_lengths(controller.settings).size
+            coarse.append(int(np.count_nonzero(controller.simulation.domain.h_cells()[omega] > size * (1 + 1e-9))))
+            return inner(controller, omega, *args, **kwargs)
+
+        TopologyController._nucleate = nucleate
 
     def _before(self, controller, omega, td) -> dict:
         from scipy.spatial import cKDTree
@@ -154,12 +186,31 @@ class RefinementTrace:
                         "track_vs_trigger_deg": _angle_deg(track, trig),
                         "track_vs_candidates_deg": _angle_deg(track, to_star), "candidates_near": len(near_s)})
         return {"step": len(controller.mesh_history), "event": len(controller.events), "cells": int(dom.n_cells),
-                "diameter": L.diameter,
-                "omega": int(omega.sum()),
+                "diameter": L.diameter, "omega": int(omega.sum()), "candidates": _candidate_census(controller, star),
                 "tips": out, "_points": points}
 
-    def summary(self) -> str:
-        return trace_summary(self.rows)
+    def event_rows(self, events: list, *, first: int) -> list[dict]:
+        """The nucleations of the traced steps (``events``, the first numbered ``first``)."""
+        return [{"event": first + k, "cells": int(e.cells.size), "coarse_cells": self.coarse_nucleated[k],
+                 "centroids": e.centroids.round(4).tolist()} for k, e in enumerate(events)]
+
+
+def _candidate_census(controller, star: np.ndarray) -> dict:
+    """The candidate cells ω* (outside ω): how many, their area, how many are coarser than the
+    target size and how many of those reach A_n alone, and their largest distance to the damage."""
+    from scipy.spatial import cKDTree
+
+    from topology.refine import refinement_lengths
+
+    dom = controller.simulation.domain
+    L = refinement_lengths(controller.settings)
+    area, coarse = dom.areas, dom.h_cells() > L.size * (1 + 1e-9)
+    damage = np.asarray(controller._damage, bool)
+    far = cKDTree(dom.centroids[damage]).query(dom.centroids[star])[0].max() / L.diameter if star.any() else 0.0
+    return {"cells": int(star.sum()), "area_m2": float(area[star].sum()), "coarse": int((star & coarse).sum()),
+            "coarse_area_m2": float(area[star & coarse].sum()),
+            "coarse_reaching_An": int((star & coarse & (area >= controller.settings.nucleation_area)).sum()),
+            "largest_distance_to_damage_d": float(far)}
 
 
 def _read_trace(path: Path) -> list[dict]:
@@ -188,11 +239,15 @@ def trace_summary(rows: list[dict]) -> str:
         if ev is not None and ev.size and np.min(np.hypot(*(ev - np.asarray(t["centre"])).T)) <= 1.0 * r["diameter"]:
             taken += 1
     lone_d = _median_finite([t["prev_dist_d"] for _, t in lone])
+    census = refs[0].get("candidates", {})
+    coarse = [r["coarse_cells"] for r in rows if "coarse_cells" in r]
     return (f"refinement trace: {len(refs)} refinements, {len(tips)} tips ({len(tips) - len(lone)} crack tips, "
             f"{len(lone)} coarse candidates); {only_lone} refinements had no crack tip within 1.5 d of a coarse "
             f"cell; crack tips: median distance to the points refined before {d:.2f} d ({on} within 1 d), "
             f"median angle track / candidates {a:.0f} deg; coarse candidates: median distance to the points "
-            f"refined before {lone_d:.1f} d, nucleated (a cell within 1 d) after their refinement: {taken}")
+            f"refined before {lone_d:.1f} d, nucleated (a cell within 1 d) after their refinement: {taken}; "
+            f"nucleated cells coarser than the target size: {sum(coarse)} in {sum(c > 0 for c in coarse)} of "
+            f"{len(coarse)} nucleations; candidate cells at the first refinement: {census}")
 
 
 def _median_finite(v: list[float]) -> float:
@@ -342,10 +397,9 @@ def main(argv: list[str] | None = None) -> int:
     if a.save_state is not None:
         save_state(a.save_state, scene, ctl)
     if trace is not None:
-        events = [{"event": i, "step": len(ctl.mesh_history), "cells": int(e.cells.size),
-                   "centroids": e.centroids.round(4).tolist()} for i, e in enumerate(ctl.events) if i >= n_events]
-        a.trace_refinements.write_text("".join(json.dumps(r) + "\n" for r in trace.rows + events))
-        print(trace.summary())
+        rows = trace.rows + trace.event_rows(ctl.events[n_events:], first=n_events)
+        a.trace_refinements.write_text("".join(json.dumps(r) + "\n" for r in rows))
+        print(trace_summary(rows))
     stats = pstats.Stats(prof)
     if a.dump is not None:
         stats.dump_stats(a.dump)

@@ -116,7 +116,8 @@ class RefinementSettings:
     nucleated, every cell within ``radius`` of those cells and of a track of length ``ahead``
     ahead of each tip is refined (conforming red-green-blue) until its longest edge is
     ≤ ``size`` (:func:`topology.refine.refine_around`). The track refines ahead of the tip, so
-    the mesh is rebuilt only every ~10 nucleations.
+    the mesh is rebuilt only every ~10 nucleations. ``candidates`` also refines around the
+    candidate cells D_T F < 0 near those cells (docs/rebuild-cost.md, last section).
     """
 
     #: refine at all; False on fixed meshes (FMUs): use a pre-refined band instead
