@@ -476,8 +476,9 @@ nucleated area |ω \\ ω0| at the horizon (the damaged area less the initial fau
 p_c" is the CPU time at the end of the first accepted step past the located onset (the
 scene build included); "CPU" is the whole run. One run per setting (a topology run is
 minutes); the machine was loaded by the other engineers' jobs during these runs (1-minute
-load average 6–11 on the 2 cores for the §6.1 and Griffith rows, about 3 for the §6.2 rows),
-which inflates wall times far more than CPU times.
+load average 6–11 on the 2 cores for the Griffith rows, 4–6 for the §6.1 rows, rerun when
+their scenes began to refine the candidate cells, about 3 for the §6.2 rows), which inflates
+wall times far more than CPU times.
 """
 
 DOC_READING = """
