@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/contact_toggles.py [--scene stratified_case1] [--steps 61] [--from-step 58]
                                          [--json docs/contact-toggles.json]
+    python benchmarks/contact_toggles.py --load-state S57.pkl --steps 4 [--contact relative_violation=0.5]
 
 Runs the runner's loop (as ``benchmarks/paper_scenes.py``) and, from ``--from-step`` on (1-based
 steps after it), records for every contact update that follows a nucleation the cells switched
@@ -14,6 +15,9 @@ touched and the process-wide refactorisation reasons of :func:`components.fem.fa
 for every contact update (``exits``) the open cells it settled on and how many damaged cells
 the criteria would still switch without the rule's two-switch limit (a settled set that the
 criteria themselves accept has none).
+``--load-state`` continues a ``benchmarks/profile_scene.py --save-state`` file (fresh factors,
+equal to rounding), so that contact policies (``--contact KEY=VALUE``, a
+:class:`topology.contact.ContactRule` field) can be compared from one state.
 Instrumentation only: it wraps ``ContactRule.update``/``inputs`` and ``Factorization.refreshed``
 and changes nothing they compute.
 """
