@@ -58,6 +58,13 @@ def test_refined_critical_pressure_matches_the_pre_refined_mesh():
     pre = critical_pressure(case)
     coarse = crack_domain(case.a, case.delta, h_tip=case.delta / 2, h_band=case.delta / 2, domain_factor=20)
     ctl = pressurized_crack(case, domain=coarse, refinement=RefinementSettings(enabled=True))
+    nucleate, sizes = ctl._nucleate, []
+
+    def recording(omega, *args, **kw):  # the largest edge of ω on the mesh it is nucleated on
+        sizes.append(float(ctl.simulation.domain.h_cells()[omega].max()))
+        return nucleate(omega, *args, **kw)
+
+    ctl._nucleate = recording
     sim = ctl.simulation
     for i in range(1, 5):
         sim.step(0.5 * i - sim.time)
@@ -67,7 +74,10 @@ def test_refined_critical_pressure_matches_the_pre_refined_mesh():
             break
     assert ctl.refinements >= 1
     assert sim.domain.n_cells > coarse.n_cells
-    assert sim.domain.h_cells()[ctl.events[0].cells].max() <= case.delta / 4 * (1 + 1e-9)
+    # every nucleation, the first included, takes cells refined to δ/4 (event cell indices refer
+    # to the mesh of their moment, which later refinements replace); 1e-9: rounding of the edges
+    assert len(sizes) == len(ctl.events)
+    assert max(sizes) <= case.delta / 4 * (1 + 1e-9)
     assert ctl.critical_pressure == pytest.approx(pre.critical_pressure, rel=0.02)
 
 
