@@ -140,7 +140,29 @@ def _row(problem: str, setting: str, summary: dict, wall: float, cpu: float, **e
     return {"problem": problem, "setting": setting, "steps": summary["steps"], "solves": summary["solves"],
             "rejected": a.get("rejected_error", 0) + a.get("rejected_event", 0),
             "coupling_iterations": summary["coupling_iterations_all"], "wall_s": round(wall, 3),
-            "cpu_s": round(cpu, 3), "dt_min_s": a.get("dt_min_s"), "dt_max_s": a.get("dt_max_s"), **extra}
+            "cpu_s": round(cpu, 3), "dt_min_s": a.get("dt_min_s"), "dt_max_s": a.get("dt_max_s"),
+            "finished_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), **extra}
+
+
+def merge_rows(stored: list[dict], incoming: list[dict]) -> list[dict]:
+    """``stored`` with ``incoming`` rows replacing those of the same (problem, setting), unless the
+    stored one finished later (``finished_utc``; a row without it counts as older than any with
+    it): a run directory that began as a copy of docs/ carries the stored rows of other settings,
+    and merging it must not put them back over newer ones.
+
+    >>> old = {"problem": "p", "setting": "s", "cpu_s": 1.0}
+    >>> new = {"problem": "p", "setting": "s", "cpu_s": 2.0, "finished_utc": "2026-12-13T23:00:00Z"}
+    >>> [r["cpu_s"] for r in merge_rows([old], [new])], [r["cpu_s"] for r in merge_rows([new], [old])]
+    ([2.0], [2.0])
+    """
+    def key(r: dict) -> tuple[str, str]:
+        return r["problem"], r["setting"]
+
+    have = {key(r): r for r in stored}
+    take = [r for r in incoming
+            if key(r) not in have or r.get("finished_utc", "") >= have[key(r)].get("finished_utc", "")]
+    done = {key(r) for r in take}
+    return [r for r in stored if key(r) not in done] + take
 
 
 def consolidation(prob, repeats: int, tmp: Path) -> list[dict]:
@@ -560,8 +582,7 @@ def main(argv: list[str] | None = None) -> None:
             if "damage_history" in r:
                 r["nucleated_area_m2"] = _nucleated(r)
                 del r["damage_history"]
-        done = {(r["problem"], r["setting"]) for r in rows}
-        data["rows"] = [r for r in data["rows"] if (r["problem"], r["setting"]) not in done] + rows
+        data["rows"] = merge_rows(data["rows"], rows)
         order = ["terzaghi", "mandel", *TOPOLOGY]
         data["rows"].sort(key=lambda r: order.index(r["problem"]))
         data["machine"] = machine()
