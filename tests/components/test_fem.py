@@ -119,14 +119,20 @@ def test_cholmod_update_solves_like_a_fresh_factorisation():
 
 
 @pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (CHOLMOD) not installed")
-def test_a_corrupted_update_is_refactorised():
-    m = _mechanics()
+def _band_factor_updated_at_tip(m: MechanicsSolver):
+    """(factorisation, damage, K0, K1): CHOLMOD factor of the damaged band's stiffness K0,
+    updated in place for 4 more damaged cells at the tip (K1)."""
     damaged = _band(m)
     K0 = _reduced_stiffness(m, np.where(damaged, RHO0, 1.0))
     f = Factorization(K0, backend="cholmod")
     damaged[_tip_cells(m, damaged, 4)] = True
     K1 = _reduced_stiffness(m, np.where(damaged, RHO0, 1.0))
-    f = f.refreshed(K1)
+    return f.refreshed(K1), damaged, K0, K1
+
+
+def test_a_corrupted_update_is_refactorised():
+    m = _mechanics()
+    f, _, K0, K1 = _band_factor_updated_at_tip(m)
     c, _ = definite_low_rank(K1 - K0)
     f._chol.update_inplace(c, subtract=False)  # undo the change behind the object's back
     b = np.ones(K1.shape[0])
@@ -213,12 +219,8 @@ def test_bad_backend_is_rejected():
 @pytest.mark.skipif(not HAVE_CHOLMOD, reason="scikit-sparse (CHOLMOD) not installed")
 def test_a_large_change_after_updates_refactorises_from_the_symbolic_analysis():
     m = _mechanics()
-    damaged = _band(m)
-    K0 = _reduced_stiffness(m, np.where(damaged, RHO0, 1.0))
-    f = Factorization(K0, backend="cholmod")
-    perm = f._chol.P().copy()
-    damaged[_tip_cells(m, damaged, 4)] = True
-    f = f.refreshed(_reduced_stiffness(m, np.where(damaged, RHO0, 1.0)))
+    f, damaged, K0, _ = _band_factor_updated_at_tip(m)
+    perm = Factorization(K0, backend="cholmod")._chol.P()  # the fill-reducing order of the pattern
     assert (f.n_factorizations, f.n_updates) == (1, 1)
     # half the cells change: more rows than the update bound, the same pattern
     rho = np.where(damaged, RHO0, 1.0)

@@ -41,3 +41,30 @@ def _coupled_crack(refine: bool = False):
 def coupled_crack():
     """Factory: ``coupled_crack(refine=False) -> (controller, p_LEFM)``."""
     return _coupled_crack
+
+
+def _refined_griffith_crack(refinement: RefinementSettings, *, prepare=None):
+    """The quasi-static Griffith crack (a = 0.2 m, δ = 0.05 m) on a band of δ/2 refined on demand,
+    stepped p̄ = 0.5·i·p_LEFM (i = 1…4) until p_c is found: ``(controller, coarse domain)``.
+    ``prepare(controller)`` runs before the first step (e.g. to record nucleations)."""
+    from topology.griffith import CrackCase, crack_domain, pressurized_crack
+
+    case = CrackCase(a=0.2, delta=0.05, domain_factor=20)
+    coarse = crack_domain(case.a, case.delta, h_tip=case.delta / 2, h_band=case.delta / 2, domain_factor=20)
+    ctl = pressurized_crack(case, domain=coarse, refinement=refinement)
+    if prepare is not None:
+        prepare(ctl)
+    sim = ctl.simulation
+    for i in range(1, 5):
+        sim.step(0.5 * i - sim.time)
+        ctl.after_step(sim)
+        sim = ctl.simulation
+        if ctl.critical_pressure is not None:
+            break
+    return ctl, coarse
+
+
+@pytest.fixture(scope="session")
+def refined_griffith_crack():
+    """Factory: ``refined_griffith_crack(refinement, prepare=None) -> (controller, coarse domain)``."""
+    return _refined_griffith_crack

@@ -52,26 +52,23 @@ def test_p1_interpolation_is_exact_for_linear_fields():
     np.testing.assert_allclose(interpolate_p1(m, f, r.p), 2.0 + 3.0 * r.p[0] - 1.5 * r.p[1], atol=1e-12)
 
 
-def test_refined_critical_pressure_matches_the_pre_refined_mesh():
+def test_refined_critical_pressure_matches_the_pre_refined_mesh(refined_griffith_crack):
     """Coarse band (δ/2) refined on demand to δ/4 gives the p_c of a mesh pre-refined to δ/4."""
     case = CrackCase(a=0.2, delta=0.05, domain_factor=20)
     pre = critical_pressure(case)
-    coarse = crack_domain(case.a, case.delta, h_tip=case.delta / 2, h_band=case.delta / 2, domain_factor=20)
-    ctl = pressurized_crack(case, domain=coarse, refinement=RefinementSettings(enabled=True))
-    nucleate, sizes = ctl._nucleate, []
+    sizes: list[float] = []
 
-    def recording(omega, *args, **kw):  # the largest edge of ω on the mesh it is nucleated on
-        sizes.append(float(ctl.simulation.domain.h_cells()[omega].max()))
-        return nucleate(omega, *args, **kw)
+    def record(ctl):  # the largest edge of ω on the mesh it is nucleated on
+        nucleate = ctl._nucleate
 
-    ctl._nucleate = recording
+        def recording(omega, *args, **kw):
+            sizes.append(float(ctl.simulation.domain.h_cells()[omega].max()))
+            return nucleate(omega, *args, **kw)
+
+        ctl._nucleate = recording
+
+    ctl, coarse = refined_griffith_crack(RefinementSettings(enabled=True), prepare=record)
     sim = ctl.simulation
-    for i in range(1, 5):
-        sim.step(0.5 * i - sim.time)
-        ctl.after_step(sim)
-        sim = ctl.simulation
-        if ctl.critical_pressure is not None:
-            break
     assert ctl.refinements >= 1
     assert sim.domain.n_cells > coarse.n_cells
     # every nucleation, the first included, takes cells refined to δ/4 (event cell indices refer

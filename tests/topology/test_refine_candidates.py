@@ -149,26 +149,9 @@ def test_scene_keys_reach_the_controller_and_bad_values_are_refused():
         load_scene(SCENES / "insitu_uniaxial.toml", ["topology.refinement.candidates=-1"])
 
 
-def refined_crack_critical_pressure(refinement: RefinementSettings):
-    """Critical pressure of the quasi-static pressurised crack on a coarse band refined on demand."""
-    from topology.griffith import CrackCase, crack_domain, pressurized_crack
-
-    case = CrackCase(a=0.2, delta=0.05, domain_factor=20)
-    coarse = crack_domain(case.a, case.delta, h_tip=case.delta / 2, h_band=case.delta / 2, domain_factor=20)
-    ctl = pressurized_crack(case, domain=coarse, refinement=refinement)
-    sim = ctl.simulation
-    for i in range(1, 5):
-        sim.step(0.5 * i - sim.time)
-        ctl.after_step(sim)
-        sim = ctl.simulation
-        if ctl.critical_pressure is not None:
-            break
-    return ctl
-
-
-def test_candidate_refinement_in_the_controller_keeps_the_critical_pressure():
-    base = refined_crack_critical_pressure(RefinementSettings(enabled=True))
-    cand = refined_crack_critical_pressure(RefinementSettings(enabled=True, candidates=0.5))
+def test_candidate_refinement_in_the_controller_keeps_the_critical_pressure(refined_griffith_crack):
+    base, _ = refined_griffith_crack(RefinementSettings(enabled=True))
+    cand, _ = refined_griffith_crack(RefinementSettings(enabled=True, candidates=0.5))
     assert cand.refinements >= 1
     assert cand.simulation.domain.n_cells > base.simulation.domain.n_cells  # the candidate cells are refined too
     # p_c comes from D_T at the tip, which both meshes resolve at δ/4 before the first nucleation; the
