@@ -62,10 +62,10 @@ def main(argv: list[str] | None = None) -> int:
     rec: dict = {"on": False, "ctl": None, "near": None, "switches": [], "rows": [], "exits": []}
     orig_update, orig_inputs, orig_refreshed = tc.ContactRule.update, tc.ContactRule.inputs, fem.Factorization.refreshed
 
-    def inputs(open_cells, **kw):
+    def inputs(self, open_cells, **kw):
         ctl, near = rec["ctl"], rec["near"]
         if rec["on"] and ctl is not None and near is not None and near.any():
-            now = tc.ContactRule.open_set(ctl._damage, ctl.simulation)
+            now = self.open_set(ctl._damage, ctl.simulation)
             sw = np.flatnonzero(open_cells != now)
             if sw.size:
                 c = ctl.simulation.domain.centroids
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                 rec["switches"][-1].append({"switched": int(sw.size), "opened": int((open_cells & ~now).sum()),
                                             "median_distance_delta": float(np.median(dist)),
                                             "p90_distance_delta": float(np.percentile(dist, 90))})
-        return orig_inputs(open_cells, **kw)
+        return orig_inputs(self, open_cells, **kw)
 
     def update(self, controller, *args, **kw):
         rec["ctl"] = controller
@@ -81,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
             rec["switches"].append([])
         out = orig_update(self, controller, *args, **kw)
         if rec["on"]:  # the settled open set against what the criteria ask without the two-switch limit
-            now = tc.ContactRule.open_set(controller._damage, controller.simulation)
+            now = self.open_set(controller._damage, controller.simulation)
             want = self.wanted_open(controller)
             rec["exits"].append({"resolves": int(out), "open": int(now.sum()),
                                  "want_open": int((want & ~now).sum()), "want_closed": int((now & ~want).sum())})
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
         return orig_refreshed(self, A, **kw)
 
     tc.ContactRule.update = update
-    tc.ContactRule.inputs = staticmethod(inputs)
+    tc.ContactRule.inputs = inputs
     fem.Factorization.refreshed = refreshed
 
     if a.load_state is not None:

@@ -69,7 +69,7 @@ class MonolithicCoupler:
     def _assemble(self, dt: float) -> None:
         m, f = self.mechanics, self.flow
         key = _digest(m.get("stiffness_factor"), m.get("biot_alpha"), f.get("permeability"),
-                      f.get("stiffness_factor"), [dt])
+                      f.get("stiffness_factor"), m.get("crack_release"), m.get("crack_angle"), [dt])
         if key == self._key:
             return
         ms, fs = m.system(), f.system()

@@ -1001,6 +1001,9 @@ class Topology:
     insitu_in_derivative: bool = param(Boolean(), False,
                                        "the inclusion sheds σ0 in D_T (physics.md §1.3b) instead of seed eq. (39)")
     refinement: TopologyRefinement = param(Section(TopologyRefinement), TopologyRefinement())
+    contact_law: str = param(Choice(("binary", "gap")), "binary",  # topology.contact.CONTACT_LAWS
+                             "damaged cells under insitu_stress.follows_damage = 'open': 'binary' (open "
+                             "cells ρ0·C) or 'gap' (a smeared crack whose normal opens, topology/contact.py)")
 
     def check(self, path: str, issues: _Issues) -> None:
         if self.enabled and self.fracture_energy is None:
@@ -1115,6 +1118,16 @@ class Scene:
             issues.add("topology.delta", _ABSENT, "topology.enabled needs a [fault] section or topology.delta (δ)")
         if self.coupling.scheme == "undrained" and math.isinf(self.material.biot_modulus):
             issues.add("coupling.scheme", "undrained", "needs a finite material.biot_modulus")
+        if self.topology.enabled and self.topology.contact_law == "gap":
+            if self.insitu_stress.follows_damage != "open":
+                issues.add("topology.contact_law", "gap", "needs insitu_stress.follows_damage = 'open' "
+                           "(the contact rule runs only there)")
+            if self.topology.alpha_f != 1.0:
+                issues.add("topology.alpha_f", self.topology.alpha_f, "must be 1 with topology.contact_law = "
+                           "'gap' (the crack faces carry the whole fluid pressure)")
+            if self.mechanics.element != "P1":
+                issues.add("mechanics.element", self.mechanics.element,
+                           "must be 'P1' with topology.contact_law = 'gap'")
         if self.flow.stress_exchange == "vertices" and self.mechanics.element != "P2":
             issues.add("flow.stress_exchange", "vertices",
                        "needs mechanics.element = 'P2' (P1 mechanics outputs cell means only; use 'cell_mean')")

@@ -173,7 +173,8 @@ def build_controller(scene: Any, sim: Any, *, log: Any = None) -> TopologyContro
         # the controller's D_T and the mechanics must agree on ζ ("open": the inclusion is
         # nucleated closed and keeps σ0 in D_T, see topology.contact)
         settings = _replace(settings, prestress_follows_damage=mode is True)
-    contact = ContactRule() if mode == "open" else None
+    topo = _get(scene, "topology", None)
+    contact = ContactRule(law=str(_get(topo, "contact_law", "binary"))) if mode == "open" else None
     dmg = None
     if "fault" in getattr(sim.domain, "regions", {}):
         dmg = np.zeros(sim.domain.n_cells, dtype=bool)

@@ -71,6 +71,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
 __all__ = [
+    "CONTACT_LAWS",
     "ContactDidNotSettle",
     "ContactRule",
     "band_normals",
@@ -80,6 +81,9 @@ __all__ = [
 ]
 
 Array = NDArray[np.float64]
+
+#: the open/closed laws of :class:`ContactRule` (scene key ``topology.contact_law``)
+CONTACT_LAWS = ("binary", "gap")
 
 
 class ContactDidNotSettle(RuntimeError):
@@ -231,6 +235,10 @@ class ContactRule:
     #: switch per re-solve only the cells whose drive (:meth:`violations`) is at least this
     #: fraction of the largest one [-]; 0: every cell the criteria ask to switch at once
     relative_violation: float = 0.0
+    #: ``"binary"``: an open cell is ρ0·C and sheds σ0 (the table of the module docstring);
+    #: ``"gap"``: a damaged cell is rock with α^f whose normal opens, w = [s]₊/(λ+2μ) with
+    #: s = n·(Ce + σ0)·n (:mod:`components.mechanics.release`), one quantity deciding both ways
+    law: str = "binary"
     #: the last band normals, (domain, damage, normals, radius): a cache, not a parameter
     _normals: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
@@ -239,27 +247,59 @@ class ContactRule:
             raise ValueError(f"topology.contact.radius = {self.radius!r}: must be finite and > 0")
         if self.max_iterations < 1:
             raise ValueError(f"topology.contact.max_iterations = {self.max_iterations!r}: must be >= 1")
+        if self.law not in CONTACT_LAWS:
+            raise ValueError(f"topology.contact_law = {self.law!r}: must be one of "
+                             f"{', '.join(map(repr, CONTACT_LAWS))}")
+        if self.law == "gap" and self.relative_violation != 0.0:
+            raise ValueError("topology.contact.relative_violation: only for contact_law = 'binary'")
         if not 0.0 <= self.relative_violation < 1.0:
             raise ValueError(f"topology.contact.relative_violation = {self.relative_violation!r}: "
                              "must be in [0, 1)")
 
     # -- what the controller writes --------------------------------------------------------
-    @staticmethod
-    def open_set(damage: NDArray[np.bool_], sim: Any) -> NDArray[np.bool_]:
-        """Damaged cells that are open now: the rule's own signature ρ < 1 and ζ < 1 (a fault set
-        by the scene builder, ρ0 with ζ = 1, counts as closed; no mechanics, e.g. during a
-        rebuild: none)."""
+    def open_set(self, damage: NDArray[np.bool_], sim: Any) -> NDArray[np.bool_]:
+        """Damaged cells that are open now: the rule's own signature, ρ < 1 and ζ < 1 (binary; a
+        fault set by the scene builder, ρ0 with ζ = 1, counts as closed) or a crack release > 0
+        (gap); no mechanics, e.g. during a rebuild: none."""
         mech = getattr(sim, "mechanics", None)
         if mech is None:
             return np.zeros_like(np.asarray(damage, bool))
+        if self.law == "gap":
+            return np.asarray(damage, bool) & (mech.get("crack_release") > 0.0)
         return np.asarray(damage, bool) & (mech.get("stiffness_factor") < 1.0) & (mech.get("prestress_factor") < 1.0)
 
-    @staticmethod
-    def inputs(open_cells: NDArray[np.bool_], *, rho0: float, alpha_f: float, alpha_m: ArrayLike) -> dict[str, Array]:
-        """ρ, ζ and α per cell: ρ0, ρ0, α^f for open cells; the rock's 1, 1, α_m otherwise."""
+    def inputs(self, open_cells: NDArray[np.bool_], *, rho0: float, alpha_f: float, alpha_m: ArrayLike,
+               damage: NDArray[np.bool_] | None = None, normals: Array | None = None) -> dict[str, Array]:
+        """The mechanics' cell inputs of an open set.
+
+        Binary: ρ, ζ and α are ρ0, ρ0, α^f for open cells and the rock's 1, 1, α_m otherwise.
+        Gap: ρ = ζ = 1 everywhere, α^f in every damaged cell (open or closed: the fluid fills the
+        fractured rock), crack release 1 − ρ0 in the open cells along the band ``normals``.
+        """
+        if self.law == "gap":
+            if damage is None or normals is None:
+                raise ValueError("ContactRule.inputs: the gap law needs the damage and the band normals")
+            if alpha_f != 1.0:
+                raise ValueError(f"topology.alpha_f = {alpha_f!r}: must be 1 with contact_law = 'gap'")
+            dmg = np.asarray(damage, bool)
+            one = np.ones(dmg.size)
+            return {"stiffness_factor": one, "prestress_factor": one.copy(),
+                    "biot_alpha": np.where(dmg, alpha_f, alpha_m),
+                    "crack_release": np.where(open_cells & dmg, 1.0 - rho0, 0.0),
+                    "crack_angle": np.where(dmg, np.arctan2(normals[:, 1], normals[:, 0]), 0.0)}
         v = np.where(open_cells, rho0, 1.0)
         return {"stiffness_factor": v, "prestress_factor": v.copy(),
                 "biot_alpha": np.where(open_cells, alpha_f, alpha_m)}
+
+    def cell_inputs(self, controller: Any, open_cells: NDArray[np.bool_], sim: Any | None = None,
+                    damage: NDArray[np.bool_] | None = None) -> dict[str, Array]:
+        """:meth:`inputs` for the controller's settings, damage and band normals."""
+        s = controller.settings
+        sim = sim or controller.simulation
+        dmg = controller._damage if damage is None else damage
+        normals = self.normals(controller, sim=sim, damage=dmg) if self.law == "gap" else None
+        return self.inputs(open_cells, rho0=s.rho0, alpha_f=s.alpha_f, alpha_m=sim.material.alpha,
+                           damage=dmg, normals=normals)
 
     # -- the switching criteria ------------------------------------------------------------
     def _state(self, controller: Any) -> tuple[Any, Array, Array, Array]:
@@ -291,11 +331,14 @@ class ContactRule:
         closing = np.where(now, -(mat.lam + 2.0 * mat.mu) * normal_component(e, n), -np.inf)
         return now, opening, closing
 
-    def normals(self, controller: Any) -> Array:
-        """:func:`band_normals` of the controller's damage, computed once per damage mask and
-        mesh (the contact iterations of one update re-read them with the damage unchanged), and
-        after a nucleation on the same mesh only around the new cells."""
-        dom, dmg = controller.simulation.domain, controller._damage
+    def normals(self, controller: Any, *, sim: Any | None = None,
+                damage: NDArray[np.bool_] | None = None) -> Array:
+        """:func:`band_normals` of the controller's damage (or ``damage`` on ``sim``'s mesh),
+        computed once per damage mask and mesh (the contact iterations of one update re-read them
+        with the damage unchanged), and after a nucleation on the same mesh only around the new
+        cells."""
+        dom = (sim or controller.simulation).domain
+        dmg = controller._damage if damage is None else np.asarray(damage, bool)
         radius = self.radius if self.radius is not None else 1.5 * controller.settings.delta
         cached = self._normals.get("last")
         previous = None
@@ -303,7 +346,7 @@ class ContactRule:
             if np.array_equal(cached[1], dmg):
                 return cached[2]
             previous = cached[1:3]  # the same mesh: recompute only around the cells that changed
-        n = band_normals(dom.centroids, controller._areas(), dmg, radius, previous=previous)
+        n = band_normals(dom.centroids, dom.areas, dmg, radius, previous=previous)
         self._normals["last"] = (dom, dmg.copy(), n, radius)
         return n
 
@@ -326,12 +369,24 @@ class ContactRule:
             switch &= drive >= self.relative_violation * drive[switch].max()
         return now, np.where(switch, ~now, now) & free
 
+    def gap_drive(self, controller: Any) -> Array:
+        """s = n·(Ce + σ0)·n + (1 − α)p per cell [Pa] (the gap law's one quantity; α = α^f = 1 in
+        the damaged cells, so s is the effective normal stress on the band before the release):
+        a damaged cell is open where s > 0."""
+        sim, e, p, s0 = self._state(controller)
+        mat = sim.material
+        alpha = sim.mechanics.get("biot_alpha")
+        return normal_component(effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=s0),
+                                self.normals(controller)) + (1.0 - alpha) * p
+
     def update(self, controller: Any) -> int:
         """Switch cells and re-solve at frozen pressure until the open set is stable.
 
         Returns the number of re-solves (0: nothing switched). Raises
         :class:`ContactDidNotSettle` after ``max_iterations`` re-solves that still switch cells.
         """
+        if self.law == "gap":
+            return self._update_gap(controller)
         rho0 = controller.settings.rho0
         switches = np.zeros(controller.simulation.domain.n_cells, dtype=np.int64)
         counts: list[int] = []
@@ -352,5 +407,41 @@ class ContactRule:
         n_switch = int(np.count_nonzero(want != now))
         raise ContactDidNotSettle(f"topology.contact: {n_switch} damaged cells still switch between open "
                                   f"and closed after {self.max_iterations} frozen-pressure re-solves "
+                                  f"(t = {controller.simulation.time!r} s; cells switched per re-solve: "
+                                  f"{counts})")
+
+    def _update_gap(self, controller: Any) -> int:
+        """Primal–dual active set for the gap law: open = {damaged, s(u) > 0}, re-solve, repeat.
+
+        The cell energy min_{w ≥ 0} is convex in the strain, so the open set is the solution of a
+        convex piecewise-quadratic problem and the iteration (a semi-smooth Newton method) ends
+        when the set repeats; no cell is held. The inputs are rewritten also when only the band
+        normals changed (a nucleation on the same mesh).
+        """
+        counts: list[int] = []
+        seen: set[bytes] = set()
+        dmg = controller._damage
+        for it in range(self.max_iterations + 1):
+            sim = controller.simulation
+            now = self.open_set(dmg, sim)
+            want = dmg & (self.gap_drive(controller) > 0.0)
+            inputs = self.cell_inputs(controller, want)
+            n_switch = int(np.count_nonzero(want != now))
+            counts.append(n_switch)
+            mech = sim.mechanics
+            same = n_switch == 0 and all(np.array_equal(mech.get(k), v) for k, v in inputs.items())
+            if same:
+                if it:
+                    controller._update_flow_reference()
+                return it
+            key = np.packbits(want).tobytes()
+            if it == self.max_iterations or (n_switch and key in seen):
+                break
+            seen.add(key)
+            sim.set_cell_inputs(**inputs)
+            controller._resolve_mechanics()
+        what = "returned to an earlier open set" if it < self.max_iterations else \
+            f"still switch after {self.max_iterations} frozen-pressure re-solves"
+        raise ContactDidNotSettle(f"topology.contact (gap): {n_switch} damaged cells {what} "
                                   f"(t = {controller.simulation.time!r} s; cells switched per re-solve: "
                                   f"{counts})")

@@ -653,8 +653,7 @@ class TopologyController:
             "permeability": np.where(d, k_f, mat.permeability),
         }
         if self.contact is not None:
-            out.update(self.contact.inputs(self.contact.open_set(d, sim), rho0=s.rho0, alpha_f=s.alpha_f,
-                                           alpha_m=mat.alpha))
+            out.update(self.contact.cell_inputs(self, self.contact.open_set(d, sim), sim=sim, damage=d))
         return out
 
     # -- topological derivative -------------------------------------------------------------

@@ -19,6 +19,12 @@ with ε_zz = 0, σ_zz = ρλ ε_v + ζσ0_zz − αp, so
 
 exactly seed eq. (19); p̄ is the cell mean of the nodal pressure.
 
+In a cell with a normal release (inputs ``crack_release``, ``crack_angle``; a smeared crack,
+:mod:`components.mechanics.release`) the output keeps this form, ζσ̄0 + ρK_b ε_v − αp̄ with the
+total ε_v, which includes the opening: it is the fixed-stress exchange quantity, for which the
+flow's source −(α/K_b)∂σ̄_t/∂t is −α ∂ε_v/∂t, the fluid content of the monolithic Biot block.
+The mean of the released stress itself is lower by r K_b n·(ρCe + ζσ0)·n/(λ + 2μ).
+
 An optional *undrained-split* term ``∫ L_m (div u − ε_v^k) div η`` (input
 ``undrained_stabilisation`` = α²M per cell) lets the coupler run the undrained split.
 """
@@ -51,6 +57,7 @@ from ..mesh import Domain
 from ..timing import PhaseTimer
 from . import forms
 from .params import Fixed, MechanicsParams, RigidPlate, Roller, Traction
+from .release import NormalRelease
 
 __all__ = ["MechanicsSolver", "MechanicsSystem"]
 
@@ -144,10 +151,10 @@ class MechanicsSolver(ComponentBase):
     name = "mechanics"
     #: quasi-static: a step depends only on the inputs, so the coupler need not roll it back
     memoryless = True
-    _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation"})
+    _matrix_inputs = frozenset({"stiffness_factor", "undrained_stabilisation", "crack_release", "crack_angle"})
     _tracked_inputs = frozenset({"biot_alpha", "volumetric_strain_iterate", "prestress_factor"})
     _fresh_outputs = frozenset({"mean_total_stress", "volumetric_strain", "strain", "displacement",
-                                "mean_total_stress_vertices"})
+                                "mean_total_stress_vertices", "crack_opening"})
 
     def __init__(self, domain: Domain, material: PoroMaterial, params: MechanicsParams) -> None:
         if material.n_cells != domain.n_cells:
@@ -210,6 +217,8 @@ class MechanicsSolver(ComponentBase):
             undrained_stabilisation=np.zeros(self.n_cells),
             volumetric_strain_iterate=np.zeros(self.n_cells),
             prestress_factor=np.ones(self.n_cells),
+            crack_release=np.zeros(self.n_cells),
+            crack_angle=np.zeros(self.n_cells),
         )
 
     def _closed_form_p1(self) -> bool:
@@ -288,6 +297,15 @@ class MechanicsSolver(ComponentBase):
             v.append(Variable(name="mean_total_stress_vertices", causality=O, location=C, unit="Pa", ncomp=3,
                               description="σ̄_t at the three vertices of each cell, in the cell's vertex "
                                           "order (linear in the cell: with P2 the exact fixed-stress input)"))
+        v += [  # the normal release of a smeared crack (components/mechanics/release.py)
+            Variable(name="crack_release", causality=I, location=C, unit="1", lower=0.0,
+                     description="r in [0, 1): fraction of the normal effective stress an open crack "
+                                 "in the cell releases (0: none; P1 only)"),
+            Variable(name="crack_angle", causality=I, location=C, unit="rad",
+                     description="angle of the crack normal n = (cos θ, sin θ) of a released cell"),
+            Variable(name="crack_opening", causality=O, location=C, unit="1",
+                     description="opening strain w of a released cell (0 elsewhere); aperture ≈ w × cell width"),
+        ]
         return v
 
     # -- data exchange -------------------------------------------------------------------
@@ -295,6 +313,16 @@ class MechanicsSolver(ComponentBase):
         """Set an input (see :meth:`ComponentBase.set`); ``prestress_factor`` must lie in [0, 1]."""
         if name == "prestress_factor":
             _check_unit_interval(self.name, name, values)
+        if name == "crack_release":
+            arr = np.asarray(values, dtype=float).reshape(-1)
+            bad = np.flatnonzero(np.isfinite(arr) & ((arr < 0.0) | (arr >= 1.0)))
+            if bad.size:
+                i = int(bad[0])
+                raise InputError(f"{self.name}.crack_release: value {float(arr[i])!r} at index {i} is "
+                                 "outside the allowed range [0, 1)")
+            if self.params.element != "P1" and np.any(arr > 0.0):
+                raise InputError(f"{self.name}.crack_release: needs element 'P1' (the release acts on "
+                                 f"the cell-constant strain), got {self.params.element!r}")
         super().set(name, values)
 
     # -- constraints and loads -----------------------------------------------------
@@ -361,6 +389,9 @@ class MechanicsSolver(ComponentBase):
         Lm = self._inputs["undrained_stabilisation"]
         if np.any(Lm > 0):
             K = K + self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol
+        rel = self._release
+        if not rel.empty:
+            K = K - rel.stiffness(rho, self._areas)
         return K.tocsr()
 
     def _full_stiffness(self) -> sp.csr_matrix:
@@ -371,23 +402,45 @@ class MechanicsSolver(ComponentBase):
 
     def _reduced_stiffness(self) -> sp.csc_matrix:
         """TᵀKT on the fixed pattern (symmetric, so the CSR arrays are also its CSC arrays)."""
-        Kr = self._op_Kred.matrix(self._inputs["stiffness_factor"])
+        rho = self._inputs["stiffness_factor"]
+        Kr = self._op_Kred.matrix(rho)
         Lm = self._inputs["undrained_stabilisation"]
-        if np.any(Lm > 0):
-            Kr = self._Kpattern.embed(Kr + self._Tt @ (self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol)
-                                      @ self._T)
-            return Kr
+        rel = self._release
+        if np.any(Lm > 0) or not rel.empty:
+            if np.any(Lm > 0):
+                Kr = Kr + self._Tt @ (self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol) @ self._T
+            if not rel.empty:
+                Kr = Kr - rel.stiffness(rho, self._areas, self._T)
+            return self._Kpattern.embed(Kr)
         return sp.csc_matrix((Kr.data, Kr.indices, Kr.indptr), shape=Kr.shape)
+
+    @property
+    def _release(self) -> NormalRelease:
+        """The released cells of the current ``crack_release`` and ``crack_angle`` (cached)."""
+        key = self._versions("crack_release", "crack_angle")
+        cached = getattr(self, "_release_cache", None)
+        if cached is None or cached[0] != key:
+            rel = NormalRelease.of(self._inputs["crack_release"], self._inputs["crack_angle"],
+                                   lam=self.material.lam, mu=self.material.mu,
+                                   strain=(self._Dxx, self._Dyy, self._Dxy))
+            self._release_cache = cached = (key, rel)
+        return cached[1]
 
     def _coupling(self) -> sp.csr_matrix:
         return self._op_B.matrix(self._inputs["biot_alpha"])
 
-    def _prestress(self) -> NDArray[np.float64]:
+    def _raw_prestress(self) -> NDArray[np.float64]:
         """ζσ0 per cell, ζ = ζ_in·ρ^[follows] (see :class:`MechanicsParams`)."""
         zeta = self._inputs["prestress_factor"]
         if self.params.prestress_follows_damage is True:
             zeta = zeta * self._inputs["stiffness_factor"]
         return self._s0 * zeta[:, None]
+
+    def _prestress(self) -> NDArray[np.float64]:
+        """The prestress of the weak form: ζσ0, less the normal part released cells shed."""
+        s = self._raw_prestress()
+        rel = self._release
+        return s if rel.empty else rel.released_prestress(s)
 
     def _external_load(self) -> NDArray[np.float64]:
         """f = ∫ t·η − ∫ ζσ0:∇ˢη (+ undrained-split memory term)."""
@@ -433,7 +486,7 @@ class MechanicsSolver(ComponentBase):
         """Reduced load vector and Biot operator, rebuilt only when their inputs change."""
         key = (self.n_factorizations, *self._versions(
             "biot_alpha", "stiffness_factor", "undrained_stabilisation", "volumetric_strain_iterate",
-            "prestress_factor"))
+            "prestress_factor", "crack_release", "crack_angle"))
         if key != getattr(self, "_rhs_key", None):
             alpha_key = self._versions("biot_alpha")
             if alpha_key != getattr(self, "_TtB_key", None):  # TᵀB: one mat-vec of α per change
@@ -497,6 +550,8 @@ class MechanicsSolver(ComponentBase):
             return self._mean_total_stress("cell")
         if name == "mean_total_stress_vertices":
             return self._mean_total_stress("vertices").reshape(self.n_cells, 3)
+        if name == "crack_opening":
+            return self._crack_opening()
         u = self._u
         if name == "displacement":
             nd = self.basis.nodal_dofs
@@ -523,7 +578,7 @@ class MechanicsSolver(ComponentBase):
         key = (form, reduced, *self._versions(*(k for k in self._inputs if k != "pressure")))
         cache = self._stress_cache
         if cache.get((form, reduced), (None,))[0] != key:
-            s0 = self._prestress()
+            s0 = self._raw_prestress()  # released cells: the exchange keeps α ε_v (module docstring)
             kd = self._inputs["stiffness_factor"] * self.material.K_b
             alpha = self._inputs["biot_alpha"]
             D, P = self._stress_forms[form]
@@ -537,6 +592,15 @@ class MechanicsSolver(ComponentBase):
             c = np.repeat((s0[:, 0] + s0[:, 1] + s0[:, 3]) / 3.0, per_cell) + kd * D_uD
             cache[form, reduced] = (key, (c, S_u, S_p))
         return cache[form, reduced][1]
+
+    def _crack_opening(self) -> NDArray[np.float64]:
+        """w = r n·(ρCe + ζσ0)·n / (ρ(λ + 2μ)) in the released cells, 0 elsewhere."""
+        out = np.zeros(self.n_cells)
+        rel = self._release
+        if not rel.empty:
+            rho = self._inputs["stiffness_factor"][rel.cells]
+            out[rel.cells] = rel.factor * (rel.A @ self._u + rel.normal_prestress(self._raw_prestress()) / rho)
+        return out
 
     def _mean_total_stress(self, form: str) -> NDArray[np.float64]:
         """σ̄_t = ζσ̄0 + ρK_b ε_v − α p (module docstring) as a fresh vector: two accumulating passes."""

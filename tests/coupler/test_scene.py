@@ -356,3 +356,19 @@ def test_vertex_stress_exchange_with_p1_mechanics_is_refused_before_compute() ->
     err = _error(MANDEL, [("flow.stress_exchange", "vertices")])
     assert "flow.stress_exchange" in str(err)
     assert "mechanics.element = 'P2'" in str(err)
+
+
+@pytest.mark.parametrize(("overrides", "key", "allowed"), [
+    ([("topology.alpha_f", 0.8)], "topology.alpha_f", "must be 1"),
+    ([("mechanics.element", "P2")], "mechanics.element", "must be 'P1'"),
+    ([("insitu_stress.follows_damage", True)], "topology.contact_law", "follows_damage = 'open'"),
+], ids=["alpha_f", "element", "follows"])
+def test_gap_contact_law_is_refused_where_it_does_not_apply(overrides, key, allowed) -> None:
+    case1 = SCENES_DIR / "stratified_case1.toml"
+    load_scene(case1, [("topology.contact_law", "gap")])  # the §6.2 scene itself qualifies
+    err = _error(case1, [("topology.contact_law", "gap"), *overrides])
+    assert key in str(err)
+    assert allowed in str(err)
+    err = _error(case1, [("topology.contact_law", "smeared")])
+    assert "topology.contact_law" in str(err)
+    assert "'gap'" in str(err)

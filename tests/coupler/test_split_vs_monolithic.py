@@ -126,3 +126,30 @@ def test_monolithic_block_does_not_depend_on_the_flow_exchange_form(mandel_p2_mo
     mono.run(times=np.linspace(0, 500.0, 11)[1:])
     for name in ("pressure", "displacement"):
         assert _rel(mono.field(name), mandel_p2_monolithic.field(name)) < 1e-10, name
+
+
+def test_split_with_a_released_band_matches_monolithic(make_mandel):
+    """A smeared crack (normal release, components/mechanics/release.py) across Mandel's specimen:
+    the exchanged σ̄ keeps the fluid content α ε_v of the total strain, so the split converges to
+    the monolithic block, which couples through α div u directly."""
+    sims = []
+    for coupling in (CouplingSettings(scheme="monolithic"),
+                     CouplingSettings(scheme="fixed_stress", acceleration="anderson", rel_tol=1e-10)):
+        sim, *_ = make_mandel(h=5.0, coupling=coupling)
+        y = sim.domain.centroids[:, 1]
+        band = np.abs(y - 0.5 * y.max()) < 6.0
+        sim.mechanics.set("crack_release", np.where(band, 0.9, 0.0))
+        sim.mechanics.set("crack_angle", 0.5 * np.pi + 0.3)
+        sim.run(times=np.linspace(0, 500.0, 6)[1:])
+        sims.append(sim)
+    mono, split = sims
+    # Mandel compresses the band: w < 0 (the mechanics releases whatever it is told; keeping
+    # w ≥ 0 is the contact rule's job)
+    assert mono.mechanics.get("crack_opening").min() < 0
+    # the bound of the Mandel comparison above (tolerance 1e-10, five steps)
+    for name in ("pressure", "displacement", "mean_total_stress"):
+        assert _rel(split.field(name), mono.field(name)) < 1e-7, name
+    # and the release matters: without it the pressure differs by far more than that
+    plain, *_ = make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic"))
+    plain.run(times=np.linspace(0, 500.0, 6)[1:])
+    assert _rel(plain.field("pressure"), mono.field("pressure")) > 1e-3

@@ -16,6 +16,22 @@ from topology import RefinementSettings, TopologyController, TopologySettings, f
 from topology.griffith import segment_distance
 
 
+def wet_clamped_fault(domain, *, alpha_m: float, sigma0: float, half_length: float, delta: float):
+    """A clamped block under isotropic compression |σ0| with a uniform pore pressure p̄(t) = t
+    (quasi-static, contact-ready: ζ follows the open set) and the fault band of the contact
+    tests: (simulation, fault mask, σ0 tuple)."""
+    from topology import QuasiStaticSimulation
+
+    mat = PoroMaterial.uniform(domain.n_cells, E=10e9, nu=1.0 / 3.0, alpha=alpha_m, biot_modulus=math.inf,
+                               permeability=1e-18, viscosity=1e-3)
+    s0 = (-sigma0, -sigma0, 0.0, -sigma0)
+    mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")),
+                           insitu_stress=s0, prestress_follows_damage="open")
+    fault = fault_mask(domain.centroids, center=(0.0, 0.0), length=2 * half_length, width=delta)
+    sim = QuasiStaticSimulation.build(domain, mat, mech, WellSchedule(rate=1.0), pressure_mode="uniform")
+    return sim, fault, s0
+
+
 def _coupled_crack(refine: bool = False):
     """A small coupled Biot run: fault region = well at p̄(t), tight matrix, clamped sides."""
     a, delta = 0.2, 0.05

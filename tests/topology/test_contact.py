@@ -28,6 +28,7 @@ import pytest
 from components.materials import PoroMaterial
 from components.mechanics import Fixed, MechanicsParams
 from coupler.schedule import WellSchedule
+from tests.topology.conftest import wet_clamped_fault
 from topology import QuasiStaticSimulation, TopologyController, TopologySettings, fault_mask
 from topology.contact import ContactRule, band_normals, effective_stress, max_principal, normal_component
 from topology.griffith import crack_domain
@@ -90,7 +91,7 @@ def _ramp(ctl: TopologyController, pressures) -> list[tuple[float, int, int]]:
             warnings.filterwarnings("ignore", message="topology: .* nucleations in one step")
             ctl.after_step(sim)
         sim = ctl.simulation
-        n_open = int(np.count_nonzero(ContactRule.open_set(ctl.initial_damage, sim)))
+        n_open = int(np.count_nonzero((ctl.contact or ContactRule()).open_set(ctl.initial_damage, sim)))
         history.append((float(p), n_open, len(ctl.events)))
         if ctl.critical_pressure is not None:
             break
@@ -159,13 +160,7 @@ def _wet_ramp(domain, sigma0: float, sheds: bool) -> tuple[float | None, list[tu
     """Uniform pore pressure p̄ in matrix and fault (drained, clamped block) under isotropic σ0;
     steps of 0.25 MPa net pressure from the opening pressure |σ0|/(1 − α_m) on, one step just
     below it (the fault still closed)."""
-    mat = PoroMaterial.uniform(domain.n_cells, E=E, nu=NU, alpha=ALPHA_WET, biot_modulus=math.inf,
-                               permeability=1e-18, viscosity=1e-3)
-    s0 = (-sigma0, -sigma0, 0.0, -sigma0)
-    mech = MechanicsParams(boundary_conditions=tuple(Fixed(boundary=b) for b in ("left", "right", "bottom", "top")),
-                           insitu_stress=s0, prestress_follows_damage="open")
-    fault = fault_mask(domain.centroids, center=(0.0, 0.0), length=2 * A, width=DELTA)
-    sim = QuasiStaticSimulation.build(domain, mat, mech, WellSchedule(rate=1.0), pressure_mode="uniform")
+    sim, fault, s0 = wet_clamped_fault(domain, alpha_m=ALPHA_WET, sigma0=sigma0, half_length=A, delta=DELTA)
     settings = TopologySettings(fracture_energy=GC, delta=DELTA, rho0=1e-5, alpha_f=ALPHA_F, max_inner_iterations=1)
     ctl = TopologyController(sim, settings, initial_damage=fault, insitu_stress=s0 if sigma0 else None,
                              contact=ContactRule(inclusion_sheds_insitu=sheds))
@@ -223,11 +218,11 @@ def test_update_is_idempotent_and_the_open_set_rolls_back(domain):
     sim.step(SIGMA0 + 0.25e6 - sim.time)
     ctl.after_step(sim)
     sim = ctl.simulation
-    assert ContactRule.open_set(ctl.initial_damage, sim).any()
+    assert (ctl.contact or ContactRule()).open_set(ctl.initial_damage, sim).any()
     ctl._frozen_pressure = sim.mechanics.get("pressure")
     assert ctl.contact.update(ctl) == 0  # a settled set stays put
     sim.mechanics.set_state(st)  # the open set lives in the mechanics inputs
-    assert not ContactRule.open_set(ctl.initial_damage, sim).any()
+    assert not (ctl.contact or ContactRule()).open_set(ctl.initial_damage, sim).any()
 
 
 def test_stress_helpers_match_hand_values():

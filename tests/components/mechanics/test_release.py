@@ -1,0 +1,184 @@
+"""Normal release of a cell (components/mechanics/release.py): a smeared crack in the mechanics.
+
+Checked against closed forms on a homogeneous block (P1 is exact for uniform strain), against an
+energy computed cell by cell from the strain output (independent of the assembly), and for the
+interface: inputs validated before any solve, full and reduced stiffness consistent, the state
+restoring the release bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from components.interface import InputError
+from components.materials import PoroMaterial
+from components.mechanics import MechanicsParams, MechanicsSolver
+from components.mechanics.params import Roller, Traction
+from components.mechanics.release import NormalRelease, normal_stiffness
+from components.mesh import rectangle
+
+E, NU, T = 1e9, 0.25, 1e6
+
+
+def _material(domain):
+    return PoroMaterial.uniform(domain.n_cells, E=E, nu=NU, alpha=1.0, biot_modulus=1e10,
+                                permeability=1e-15, viscosity=1e-3)
+
+
+def _uniaxial(domain, axis: int, **inputs) -> MechanicsSolver:
+    """Rollers on left and bottom, traction T on the face normal to ``axis``."""
+    t = (T, 0.0) if axis == 0 else (0.0, T)
+    face = "right" if axis == 0 else "top"
+    bcs = (Roller(boundary="left"), Roller(boundary="bottom"), Traction(boundary=face, traction=t))
+    m = MechanicsSolver(domain, _material(domain), MechanicsParams(boundary_conditions=bcs))
+    for k, v in inputs.items():
+        m.set(k, v)
+    m.setup(0.0)
+    m.do_step(0.0, 1.0)
+    return m
+
+
+def _released_compliance(lam: float, mu: float, r: float, axis: int) -> np.ndarray:
+    """Strain (xx, yy, engineering xy) of σ = C_r e with σ = T along ``axis``, the crack normal
+    along the same axis: C_r = C − r (C n⊗n)(C n⊗n)ᵀ/(λ + 2μ) in Voigt form."""
+    C = np.array([[lam + 2 * mu, lam, 0.0], [lam, lam + 2 * mu, 0.0], [0.0, 0.0, mu]])
+    cnn = C[:, axis].copy()
+    Cr = C - r * np.outer(cnn, cnn) / (lam + 2 * mu)
+    s = np.zeros(3)
+    s[axis] = T
+    return np.linalg.solve(Cr, s)
+
+
+@pytest.fixture(scope="module")
+def block():
+    return rectangle(1.0, 1.0, 0.125)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_uniaxial_load_across_a_released_block_matches_the_released_compliance(block, axis):
+    r = 0.9
+    m = _uniaxial(block, axis, crack_release=r, crack_angle=0.5 * np.pi * axis)
+    lam, mu = m.material.lam[0], m.material.mu[0]
+    eps = _released_compliance(lam, mu, r, axis)
+    e = m.get("strain")
+    # a uniform strain is exact in P1: only the solver's round-off (≈ 1e-13 relative) is left
+    np.testing.assert_allclose(e[:, 0], eps[0], rtol=1e-9, atol=1e-9 * abs(eps[axis]))
+    np.testing.assert_allclose(e[:, 1], eps[1], rtol=1e-9, atol=1e-9 * abs(eps[axis]))
+    np.testing.assert_allclose(e[:, 2], 0.0, atol=1e-9 * abs(eps[axis]))
+    # the opening is r times the normal effective stress the rock would carry, over λ + 2μ
+    w = r * (lam * (eps[0] + eps[1]) + 2 * mu * eps[axis]) / (lam + 2 * mu)
+    np.testing.assert_allclose(m.get("crack_opening"), w, rtol=1e-9)
+    # the exchange σ̄ is K_b ε_v of the total strain (α p = 0, no σ0), not the released mean
+    # (T + σ_zz)/3 with σ_zz = λ ε_v − λ w, which is lower by K_b w
+    kb = lam + 2 * mu / 3
+    np.testing.assert_allclose(m.get("mean_total_stress"), kb * (eps[0] + eps[1]), rtol=1e-9)
+    np.testing.assert_allclose(kb * (eps[0] + eps[1]) - kb * w, (T + lam * (eps[0] + eps[1]) - lam * w) / 3.0,
+                               rtol=1e-9)
+
+
+def test_without_release_the_block_is_the_rock(block):
+    m0 = _uniaxial(block, 0)
+    m1 = _uniaxial(block, 0, crack_release=0.0, crack_angle=0.3)
+    assert np.array_equal(m0.get("displacement"), m1.get("displacement"))
+    assert not np.any(m1.get("crack_opening"))
+
+
+@pytest.mark.parametrize("theta", [0.0, 0.4, 1.3, 2.9])
+def test_released_stiffness_is_the_cell_energy_less_the_released_normal_energy(block, theta):
+    """uᵀK_r u = Σ |T| [e:Ce − r (n·Ce·n)²/(λ + 2μ)], with e from the strain output and n·Ce·n
+    from the stress helpers of topology.contact: independent of the operator's assembly."""
+    from topology.contact import effective_stress, normal_component
+
+    rng = np.random.default_rng(3)
+    m = MechanicsSolver(block, _material(block), MechanicsParams(boundary_conditions=(Roller(boundary="left"),)))
+    release = np.where(rng.random(block.n_cells) < 0.4, rng.uniform(0.1, 0.99, block.n_cells), 0.0)
+    angle = theta + rng.normal(0.0, 0.2, block.n_cells)
+    m.set("crack_release", release)
+    m.set("crack_angle", angle)
+    K = m.system().K
+    u = rng.normal(size=m.ndof)
+    m.load_solution(0.0, u)
+    e = m.get("strain")
+    mat = m.material
+    sig = effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=np.zeros((block.n_cells, 4)))
+    energy = sig[:, 0] * e[:, 0] + sig[:, 1] * e[:, 1] + 2 * sig[:, 2] * e[:, 2]
+    n = np.stack([np.cos(angle), np.sin(angle)], axis=1)
+    snn = normal_component(sig, n)
+    energy -= release * snn ** 2 / (mat.lam + 2 * mat.mu)
+    expected = float((block.areas * energy).sum())
+    # two sums of the same ~1e3 terms in different orders: 1e-12 relative
+    assert float(u @ (K @ u)) == pytest.approx(expected, rel=1e-12)
+
+
+def test_each_released_cell_is_a_rank_one_change(block):
+    m = MechanicsSolver(block, _material(block), MechanicsParams(boundary_conditions=(Roller(boundary="left"),)))
+    K0 = m.system().K.toarray()
+    cells = np.array([3, 40, 41, 97])
+    rel = np.zeros(block.n_cells)
+    rel[cells] = 0.999
+    m.set("crack_release", rel)
+    m.set("crack_angle", 0.7)
+    dK = K0 - m.system().K.toarray()
+    s = np.linalg.svd(dK, compute_uv=False)
+    # one positive singular value per released cell; the rest is round-off of K's entries
+    assert np.count_nonzero(s > 1e-9 * s[0]) == cells.size
+    assert np.allclose(dK, dK.T, rtol=0, atol=1e-12 * np.abs(K0).max())
+
+
+def test_reduced_and_full_stiffness_agree(block):
+    m = _uniaxial(block, 0, crack_release=np.linspace(0, 0.95, block.n_cells), crack_angle=0.25)
+    ms = m.system()
+    Kr = (ms.T.T @ ms.K @ ms.T).toarray()
+    np.testing.assert_allclose(m._reduced_stiffness().toarray(), Kr, rtol=0, atol=1e-12 * np.abs(Kr).max())
+
+
+def test_released_prestress_sheds_the_normal_part_and_keeps_the_shear():
+    s0 = np.array([[-2e6, -1e6, 0.3e6, -1.5e6]])
+    theta = np.array([0.6])
+    lam, mu = np.array([2e9]), np.array([1e9])
+    rel = NormalRelease.of(np.array([0.75]), theta, lam=lam, mu=mu,
+                           strain=tuple(sp.csr_matrix((1, 6)) for _ in range(3)))
+    out = rel.released_prestress(s0)[0]
+    n = np.array([np.cos(theta[0]), np.sin(theta[0])])
+    t = np.array([-n[1], n[0]])
+
+    def ten(v):
+        return np.array([[v[0], v[2]], [v[2], v[1]]])
+
+    assert n @ ten(out) @ n == pytest.approx(0.25 * (n @ ten(s0[0]) @ n), rel=1e-12)
+    assert t @ ten(out) @ n == pytest.approx(t @ ten(s0[0]) @ n, rel=1e-12)
+    cnn, m = normal_stiffness(theta, lam, mu)
+    assert cnn[0, 3] == lam[0]
+    assert m[0] == lam[0] + 2 * mu[0]
+
+
+@pytest.mark.parametrize("value", [1.0, -0.1, 1.5])
+def test_release_outside_the_unit_interval_is_rejected_before_a_solve(block, value):
+    m = MechanicsSolver(block, _material(block), MechanicsParams(boundary_conditions=(Roller(boundary="left"),)))
+    with pytest.raises(InputError, match=r"crack_release: value .* outside the allowed range \[0, 1\)"):
+        m.set("crack_release", value)
+
+
+def test_release_needs_p1(block):
+    m = MechanicsSolver(block, _material(block), MechanicsParams(element="P2",
+                                                                 boundary_conditions=(Roller(boundary="left"),)))
+    m.set("crack_release", 0.0)  # none released: allowed
+    with pytest.raises(InputError, match="needs element 'P1'"):
+        m.set("crack_release", 0.5)
+
+
+def test_state_restores_the_release_bit_for_bit(block):
+    m = _uniaxial(block, 0, crack_release=0.9, crack_angle=0.2)
+    u0 = m.get("displacement")
+    st = m.get_state()
+    m.set("crack_release", 0.0)  # a live change after get_state leaves the saved copy alone
+    m.set("crack_angle", 1.0)
+    m.do_step(1.0, 1.0)
+    assert not np.array_equal(m.get("displacement"), u0)
+    assert np.all(st.fields["in:crack_release"] == 0.9)
+    assert np.all(st.fields["in:crack_angle"] == 0.2)
+    m.set_state(st)
+    m.do_step(1.0, 1.0)
+    assert np.array_equal(m.get("displacement"), u0)
