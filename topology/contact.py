@@ -97,14 +97,16 @@ def _insitu(controller: Any) -> Array:
 
 
 def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool_], radius: float, *,
-                 previous: tuple[NDArray[np.bool_], Array] | None = None) -> Array:
+                 previous: tuple[NDArray[np.bool_], Array] | None = None,
+                 only: NDArray[np.bool_] | None = None) -> Array:
     """Unit normal of the damaged band at every damaged cell (zero rows for intact cells).
 
     The normal of a damaged cell is the least-spread direction of the area-weighted damaged
     centroids within ``radius`` of it (itself included). ``previous`` = (damage, normals) of an
     earlier call on the same mesh: only the cells whose neighbourhood changed (damaged cells
-    within ``radius`` of a cell that changed) are recomputed. Each neighbourhood is summed in
-    ascending cell order in both passes, so the result is bit for bit that of a full pass.
+    within ``radius`` of a cell that changed) are recomputed. ``only``: the normals of these
+    damaged cells alone (zero rows elsewhere). Each neighbourhood is summed in ascending cell
+    order in every case, so the result is bit for bit that of a full pass.
 
     Examples
     --------
@@ -122,7 +124,13 @@ def band_normals(centroids: ArrayLike, areas: ArrayLike, damage: NDArray[np.bool
         return np.zeros((c.shape[0], 2))
     pts = c[idx]
     tree = cKDTree(pts)
-    if previous is None:
+    if only is not None:
+        out = np.zeros((c.shape[0], 2))
+        rows = np.flatnonzero(np.asarray(only, bool)[idx])
+        if rows.size == 0:
+            return out
+        i, j = _pairs_within(cKDTree(pts[rows]), tree, radius)
+    elif previous is None:
         out = np.zeros((c.shape[0], 2))
         rows, i, j = _all_neighbourhoods(tree, idx.size, radius)
     else:
@@ -297,7 +305,12 @@ class ContactRule:
         s = controller.settings
         sim = sim or controller.simulation
         dmg = controller._damage if damage is None else damage
-        normals = self.normals(controller, sim=sim, damage=dmg) if self.law == "gap" else None
+        parent = getattr(sim, "parent", None)
+        if self.law == "gap" and parent is not None and getattr(controller.simulation, "mechanics", None) is not None:
+            # a rebuild keeps the open set of the parent cells: its factorisation then holds the
+            # settled state and the update after it switches only what the new mesh changes
+            open_cells = np.asarray(dmg, bool) & (controller.simulation.mechanics.get("crack_release")[parent] > 0.0)
+        normals = self.crack_normals(controller, sim=sim, damage=dmg) if self.law == "gap" else None
         return self.inputs(open_cells, rho0=s.rho0, alpha_f=s.alpha_f, alpha_m=sim.material.alpha,
                            damage=dmg, normals=normals)
 
@@ -376,8 +389,40 @@ class ContactRule:
         sim, e, p, s0 = self._state(controller)
         mat = sim.material
         alpha = sim.mechanics.get("biot_alpha")
-        return normal_component(effective_stress(e, lam=mat.lam, mu=mat.mu, insitu_stress=s0),
-                                self.normals(controller)) + (1.0 - alpha) * p
+        dmg = controller._damage
+        n = self.crack_normals(controller)
+        s = np.full(dmg.size, -np.inf)
+        sig = effective_stress(e[dmg], lam=mat.lam[dmg], mu=mat.mu[dmg], insitu_stress=s0[dmg])
+        s[dmg] = normal_component(sig, n[dmg]) + (1.0 - alpha[dmg]) * p[dmg]
+        return s
+
+    def crack_normals(self, controller: Any, *, sim: Any | None = None,
+                      damage: NDArray[np.bool_] | None = None) -> Array:
+        """The gap law's crack normal per cell: fixed when the cell is first damaged, from the
+        band normals (:meth:`normals`) of the damage at that moment; NaN in intact cells.
+
+        A fixed smeared crack: a cell's normal does not turn as damage accumulates around it, so
+        a nucleation changes the mechanics only in the cells it damages and those that switch.
+        The normals live in the controller (``controller.crack_normals``, in its state and carried
+        through refinements); ``sim`` may be the view of a simulation being rebuilt (its ``parent``
+        maps the new cells to the old).
+        """
+        dom = (sim or controller.simulation).domain
+        dmg = controller._damage if damage is None else np.asarray(damage, bool)
+        stored = getattr(controller, "crack_normals", None)  # None: a controller pickled before them
+        parent = getattr(sim, "parent", None)
+        if stored is not None and parent is not None:
+            stored = stored[parent]
+        if stored is None or stored.shape != (dom.n_cells, 2):
+            stored = np.full((dom.n_cells, 2), np.nan)
+        need = dmg & np.isnan(stored[:, 0])
+        if need.any():
+            stored = stored.copy()
+            radius = self.radius if self.radius is not None else 1.5 * controller.settings.delta
+            stored[need] = band_normals(dom.centroids, dom.areas, dmg, radius, only=need)[need]
+            if parent is None and dom is controller.simulation.domain:
+                controller.crack_normals = stored
+        return stored
 
     def update(self, controller: Any) -> int:
         """Switch cells and re-solve at frozen pressure until the open set is stable.

@@ -280,6 +280,8 @@ class ControllerState:
     mechanics_state: Any
     mesh_history: tuple[tuple[float, int, float], ...]
     mesh: Mapping[str, Any] | None = None
+    #: the fixed crack normal of each damaged cell (NaN: none yet), for the gap contact law
+    crack_normals: NDArray[np.float64] | None = None
 
     def copy(self) -> ControllerState:
         """Independent deep copy."""
@@ -296,6 +298,7 @@ class ControllerState:
             mechanics_state=ms.copy() if hasattr(ms, "copy") else ms,
             mesh_history=tuple(self.mesh_history),
             mesh=None if self.mesh is None else _copy_mesh_dict(self.mesh),
+            crack_normals=None if self.crack_normals is None else self.crack_normals.copy(),
         )
 
 
@@ -597,6 +600,9 @@ class TopologyController:
             raise ValueError(f"initial_damage: expected {n} cells, got {dmg.shape}")
         self._damage = dmg
         self._initial = dmg.copy()
+        #: fixed crack normal per cell, set when a cell is first damaged (NaN: not yet; the gap
+        #: contact law's, :meth:`topology.contact.ContactRule.crack_normals`)
+        self.crack_normals = np.full((n, 2), np.nan)
         self._insitu = None if insitu_stress is None else np.broadcast_to(
             np.asarray(insitu_stress, dtype=float), (n, np.shape(insitu_stress)[-1])).copy()
         self.events: list[NucleationEvent] = []
@@ -897,7 +903,8 @@ class TopologyController:
         target = self.settings.nucleation_area
         if self.settings.per_front:
             n, label = _components(self.simulation.domain.mesh, star)
-            big = [i for i in range(n) if areas[label == i].sum() >= target]
+            inside = label >= 0  # the area of every part in one pass (not one mask per part)
+            big = np.flatnonzero(np.bincount(label[inside], weights=areas[inside], minlength=n) >= target)
             if len(big) > 1:
                 omega = np.zeros_like(star)
                 betas = []
@@ -934,6 +941,7 @@ class TopologyController:
         old_mesh = self.simulation.domain.mesh
         self._damage = self._damage[parent]
         self._initial = self._initial[parent]
+        self.crack_normals = self.crack_normals[parent]
         if self._insitu is not None:
             self._insitu = self._insitu[parent]
         for key in ("strain", "pressure"):
@@ -972,6 +980,7 @@ class TopologyController:
             critical_pressure=self.critical_pressure, critical_pressure_step=self.critical_pressure_step,
             nucleation_time=self.nucleation_time, previous=dict(self._prev),
             mechanics_state=self._mech_state, mesh_history=tuple(self.mesh_history), mesh=mesh,
+            crack_normals=self.crack_normals,
         ).copy()
 
     def set_state(self, state: ControllerState) -> None:
@@ -983,6 +992,7 @@ class TopologyController:
                              "rebuild the simulation on the state's mesh first (state.mesh)")
         self._damage = st.damage
         self._initial = st.initial_damage
+        self.crack_normals = st.crack_normals if st.crack_normals is not None else np.full((n, 2), np.nan)
         self.events = list(st.events)
         self.critical_pressure = st.critical_pressure
         self.critical_pressure_step = st.critical_pressure_step

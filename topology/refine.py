@@ -530,7 +530,7 @@ def refine_around(controller: Any, omega: NDArray[np.bool_], td: Array | None = 
     new_dom, parent = transfer_domain(dom, mesh)
     material = sim.material.subset(parent)
     damage = controller._damage[parent]
-    inputs = controller.cell_inputs(damage=damage, sim=_MaterialView(material, new_dom))
+    inputs = controller.cell_inputs(damage=damage, sim=_MaterialView(material, new_dom, parent))
     p_src = sim.flow.get("pressure") if getattr(sim, "flow", None) is not None else sim.mechanics.get("pressure")
     pressure = interpolate_p1(dom.mesh, p_src, mesh.p, cells=split_cells(parent, dom.n_cells))
     new_sim = rebuild_simulation(sim, domain=new_dom, material=material, parent=parent, cell_inputs=inputs,
@@ -544,3 +544,5 @@ class _MaterialView:
 
     material: PoroMaterial
     domain: Any
+    #: the old cell of each new one
+    parent: NDArray[np.intp]

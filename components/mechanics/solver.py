@@ -406,13 +406,30 @@ class MechanicsSolver(ComponentBase):
         Kr = self._op_Kred.matrix(rho)
         Lm = self._inputs["undrained_stabilisation"]
         rel = self._release
-        if np.any(Lm > 0) or not rel.empty:
+        if np.any(Lm > 0) or not (rel.empty or self._op_Kred.pattern.has_sorted_indices):
             if np.any(Lm > 0):
                 Kr = Kr + self._Tt @ (self._Dvol.T @ sp.diags(Lm * self._areas) @ self._Dvol) @ self._T
             if not rel.empty:
                 Kr = Kr - rel.stiffness(rho, self._areas, self._T)
             return self._Kpattern.embed(Kr)
+        if not rel.empty:  # on the released cells' entries only: no pass over the whole matrix
+            R = rel.stiffness(rho, self._areas, self._T).tocoo()
+            np.subtract.at(Kr.data, self._Kslots(R.row, R.col), R.data)
         return sp.csc_matrix((Kr.data, Kr.indices, Kr.indptr), shape=Kr.shape)
+
+    def _Kslots(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Positions of entries (rows, cols) in the data of the reduced stiffness' fixed pattern
+        (its CSR arrays: row-major keys, sorted within each row)."""
+        keys = getattr(self, "_Kkeys", None)
+        P = self._op_Kred.pattern
+        if keys is None:  # the caller checked that the pattern's indices are sorted
+            r = np.repeat(np.arange(P.shape[0], dtype=np.int64), np.diff(P.indptr))
+            self._Kkeys = keys = r * P.shape[1] + P.indices
+        k = np.asarray(rows, dtype=np.int64) * P.shape[1] + np.asarray(cols, dtype=np.int64)
+        pos = np.searchsorted(keys, k)
+        if np.any(pos >= keys.size) or np.any(keys[np.minimum(pos, keys.size - 1)] != k):
+            raise ValueError("mechanics: a released cell's entries lie outside the stiffness pattern")
+        return pos
 
     @property
     def _release(self) -> NormalRelease:

@@ -271,7 +271,7 @@ def test_band_normals_equal_the_covariance_of_each_neighbourhood():
     assert np.median(np.abs(n[idx[idx < 400]] @ t)) < 0.2
 
 
-def test_band_normals_after_a_change_equal_a_full_pass_bit_for_bit():
+def test_band_normals_after_a_change_or_of_some_cells_equal_a_full_pass_bit_for_bit():
     # grow a damaged band cell by cell groups (as nucleations do), then shrink it once (a rollback):
     # the incremental pass must give exactly the full pass, as the contact iteration's open/closed
     # decisions compare normal stresses with 0 and must not depend on how the normals were cached
@@ -292,6 +292,10 @@ def test_band_normals_after_a_change_equal_a_full_pass_bit_for_bit():
         full = band_normals(cloud, areas, mask, r)
         inc = band_normals(cloud, areas, mask, r, previous=prev)
         assert np.array_equal(inc, full)
+        some = mask & (rng.random(len(cloud)) < 0.3)  # the gap law's new cells only
+        part = band_normals(cloud, areas, mask, r, only=some)
+        assert np.array_equal(part[some], full[some])
+        assert not np.any(part[~some])
         assert np.all(full[~mask] == 0.0)
         # unit vectors from LAPACK's 2×2 eigensolver, to rounding
         assert np.all(np.abs(np.linalg.norm(full[mask], axis=1) - 1.0) < 1e-12)

@@ -35,10 +35,12 @@ def domain():
     return crack_domain(A, DELTA, h_tip=DELTA / 4, domain_factor=20.0)
 
 
-def _controller(domain, sigma0: float, *, rule: ContactRule | None = None, alpha_f: float = 1.0):
+def _controller(domain, sigma0: float, *, rule: ContactRule | None = None, alpha_f: float = 1.0,
+                fracture_energy: float = 1e9):
     sim, fault, s0 = wet_clamped_fault(domain, alpha_m=0.0, sigma0=sigma0, half_length=A, delta=DELTA)
-    # no nucleation here: G_c so large that D_T F > 0 everywhere
-    settings = TopologySettings(fracture_energy=1e9, delta=DELTA, rho0=1e-5, alpha_f=alpha_f, max_inner_iterations=1)
+    # by default no nucleation: G_c so large that D_T F > 0 everywhere
+    settings = TopologySettings(fracture_energy=fracture_energy, delta=DELTA, rho0=1e-5, alpha_f=alpha_f,
+                                max_inner_iterations=1)
     return TopologyController(sim, settings, initial_damage=fault, insitu_stress=s0 if sigma0 else None,
                               contact=rule or ContactRule(law="gap"))
 
@@ -132,3 +134,37 @@ def test_gap_law_needs_a_fully_coupled_band(domain):
         _controller(domain, SIGMA0, alpha_f=0.8)
     with pytest.raises(ValueError, match=r"topology.contact_law = 'smeared'"):
         ContactRule(law="smeared")
+
+
+@pytest.mark.filterwarnings("ignore:topology. .* nucleations in one step")
+def test_crack_normals_are_fixed_when_a_cell_is_first_damaged(domain):
+    """A fixed smeared crack: a nucleation gives its cells a normal and leaves the others' alone,
+    the normals are part of the controller's state, and a rebuild carries them to the children."""
+    from types import SimpleNamespace
+
+    ctl = _controller(domain, 0.0, fracture_energy=100.0)  # unstressed p_c ≈ 1 MPa here
+    sim = ctl.simulation
+    sim.step(0.5e6 - sim.time)
+    ctl.after_step(sim)
+    fault = ctl._damage.copy()
+    before = ctl.crack_normals.copy()
+    assert np.all(np.isfinite(before[fault]))
+    assert np.all(np.isnan(before[~fault]))
+    np.testing.assert_allclose(np.hypot(*before[fault].T), 1.0, rtol=1e-12)
+    saved = ctl.get_state()
+    sim = ctl.simulation
+    sim.step(1.5e6 - sim.time)
+    ctl.after_step(sim)
+    new = ctl._damage & ~fault
+    assert new.any()
+    assert np.array_equal(ctl.crack_normals[fault], before[fault])
+    assert np.all(np.isfinite(ctl.crack_normals[new]))
+    # the state holds a copy: the nucleation did not reach it, and restoring it restores them
+    assert np.all(np.isnan(saved.crack_normals[new]))
+    ctl.set_state(saved)
+    assert np.array_equal(ctl.crack_normals, before, equal_nan=True)
+    # a rebuilt mesh's cells take their parent's normal
+    parent = np.repeat(np.arange(domain.n_cells), 2)
+    view = SimpleNamespace(domain=SimpleNamespace(n_cells=parent.size), parent=parent)
+    got = ctl.contact.crack_normals(ctl, sim=view, damage=fault[parent])
+    assert np.array_equal(got, before[parent], equal_nan=True)
