@@ -11,7 +11,8 @@ processes (the results JSON is merged under a file lock).
 For every scene this runs the runner's loop in-process (``coupler.build.build_simulation``,
 ``topology.build_controller``, ``sim.step`` / ``controller.after_step``) for the scene's
 N = 200 steps or until the budget (``--budget``, default 600 s, the issue's target; wall time,
-or CPU time with ``--clock cpu`` on a shared machine) is spent, checked between steps, then writes
+or CPU time with ``--clock cpu`` on a shared machine) is spent (a step still running then is
+abandoned, and the steps completed before are reported), then writes
 
 * ``<docs>/paper-results.json``: critical pressure, nucleation time, damaged area, events,
   refinements, cells, steps done, wall and CPU time, the slowest step, the mechanics
@@ -107,8 +108,37 @@ def steady_time(scene_path: Path, *, tol: float = 0.01) -> float | None:
     return float((i + 1) * dt) if i < n else None
 
 
+class _BudgetSpent(Exception):
+    """The budget ran out inside a step (raised by the interval timer's signal)."""
+
+
+def _arm_budget(clock: str, seconds: float | None) -> None:
+    """Raise :class:`_BudgetSpent` after ``seconds`` more of the budget's clock (None: disarm).
+
+    The CPU clock is the process's CPU time of all threads (ITIMER_PROF), as ``time.process_time``;
+    the signal is handled between bytecodes, i.e. after the C call running then returns.
+    """
+    import signal
+
+    which, sig = (signal.ITIMER_REAL, signal.SIGALRM) if clock == "wall" else (signal.ITIMER_PROF, signal.SIGPROF)
+
+    def handler(signum, frame):
+        raise _BudgetSpent
+
+    if seconds is None:
+        signal.setitimer(which, 0.0)
+        return
+    signal.signal(sig, handler)
+    signal.setitimer(which, max(seconds, 1e-3))
+
+
 def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock: str = "wall") -> dict:
-    """The runner's loop (build, controller, step, after_step) with a wall-time budget."""
+    """The runner's loop (build, controller, step, after_step) within a budget.
+
+    A step still running when the budget is spent is abandoned: the entry reports the steps
+    completed before (their summary, figure and CPU time, ``cpu_time_s``) and the time the
+    abandoned step had run (``stopped_step_s``).
+    """
     import topology
     from components.fem import factorization_counts
     from coupler.build import build_simulation
@@ -129,35 +159,50 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         step_walls: list[float] = []
         k = 0
         counts0 = factorization_counts()
-        while k < n and spent() <= budget:
+        done = (0.0, 0.0, float(sim.time), ctl.summary(), sim.domain, ctl.damage, counts0, sim)
+        cpu_steps: list[float] = []
+        while k < n and spent() < budget:
             t1 = time.perf_counter()
-            report = sim.step(dt)
-            ctl.after_step(sim, report)
+            _arm_budget(clock, budget - spent())
+            try:
+                report = sim.step(dt)
+                ctl.after_step(sim, report)
+            except _BudgetSpent:
+                entry["stopped_step_s"] = spent() - (done[0] if clock == "wall" else done[1])
+                break
+            finally:
+                _arm_budget(clock, None)
             sim = ctl.simulation
             step_walls.append(time.perf_counter() - t1)
             k += 1
+            cpu_steps.append(time.process_time() - c0)
+            done = (time.perf_counter() - t0, cpu_steps[-1], float(sim.time), ctl.summary(), sim.domain,
+                    ctl.damage, factorization_counts(), sim)
             print(f"  {name} step {k}: events {len(ctl.events)}, refinements {ctl.refinements}, "
                   f"cells {sim.domain.n_cells}, wall {time.perf_counter() - t0:.0f} s, "
                   f"CPU {time.process_time() - c0:.0f} s", file=sys.stderr, flush=True)
+        wall_done, cpu_done, time_done, summary, domain, damage, counts, sim = done
         entry.update(status="completed" if k == n else "budget", steps=k, steps_planned=n,
-                     time_reached_s=float(sim.time), **ctl.summary())
+                     time_reached_s=time_done, **summary)
+        entry["cpu_after_step_s"] = cpu_steps
         # issue 4 item 4: cells added per metre of new band (nucleated area over δ); the whole
         # (time, cells, damaged length) history stays in the entry as mesh_history
         grown = entry["nucleated_area_m2"] / ctl.settings.delta
         entry["cells_per_m_new_band"] = (entry["mesh_cells"] - entry["mesh_cells_start"]) / grown if grown else None
-        entry["max_step_wall_s"] = float(max(step_walls))
-        entry["slowest_step"] = int(np.argmax(step_walls)) + 1
-        entry.update({f"mechanics_{k}": v - counts0[k] for k, v in factorization_counts().items()})
+        entry["max_step_wall_s"] = float(max(step_walls)) if step_walls else 0.0
+        entry["slowest_step"] = int(np.argmax(step_walls)) + 1 if step_walls else 0
+        entry.update({f"mechanics_{k}": v - counts0[k] for k, v in counts.items()})
         entry["mechanics_backend"] = getattr(sim.mechanics._factor, "backend", "none")
         entry["settings"] = {"unilateral": ctl.settings.unilateral,
                              "prestress_follows_damage": ctl.settings.prestress_follows_damage,
                              "kappa_J_m3": ctl.kappa, "nucleation_area_m2": ctl.settings.nucleation_area}
-        note = f"at t = {sim.time / 3600:.2f} h" + ("" if k == n else f" (stopped after {k} of {n} steps)")
-        damage_figure(sim.domain, ctl.damage, name, docs / "figures" / f"damage_{name}.png", note)
+        note = f"at t = {time_done / 3600:.2f} h" + ("" if k == n else f" (stopped after {k} of {n} steps)")
+        damage_figure(domain, damage, name, docs / "figures" / f"damage_{name}.png", note)
+        entry["wall_time_s"], entry["cpu_time_s"] = wall_done, cpu_done
     except Exception as exc:  # record the failure, keep going with the other scenes
         entry.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
-    entry["wall_time_s"] = time.perf_counter() - t0
-    entry["cpu_time_s"] = time.process_time() - c0
+        entry["wall_time_s"] = time.perf_counter() - t0
+        entry["cpu_time_s"] = time.process_time() - c0
     if name.startswith("stratified"):
         t1 = time.perf_counter()
         try:

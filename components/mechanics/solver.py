@@ -403,7 +403,7 @@ class MechanicsSolver(ComponentBase):
     def _reduced_stiffness(self) -> sp.csc_matrix:
         """TᵀKT on the fixed pattern (symmetric, so the CSR arrays are also its CSC arrays)."""
         rho = self._inputs["stiffness_factor"]
-        Kr = self._op_Kred.matrix(rho)
+        Kr = self._base_reduced_stiffness()
         Lm = self._inputs["undrained_stabilisation"]
         rel = self._release
         if np.any(Lm > 0) or not (rel.empty or self._op_Kred.pattern.has_sorted_indices):
@@ -416,6 +416,18 @@ class MechanicsSolver(ComponentBase):
             R = rel.stiffness(rho, self._areas, self._T).tocoo()
             np.subtract.at(Kr.data, self._Kslots(R.row, R.col), R.data)
         return sp.csc_matrix((Kr.data, Kr.indices, Kr.indptr), shape=Kr.shape)
+
+    def _base_reduced_stiffness(self) -> sp.csr_matrix:
+        """TᵀKT of ρ alone as a fresh matrix (copies of a kept one while ρ does not change: the gap
+        contact iterations change the release only)."""
+        key = self._versions("stiffness_factor")
+        cached = getattr(self, "_Kbase", None)
+        if cached is None or cached[0] != key:
+            self._Kbase = cached = (key, self._op_Kred.matrix(self._inputs["stiffness_factor"]))
+        K = cached[1]
+        out = sp.csr_matrix((K.data.copy(), K.indices.copy(), K.indptr.copy()), shape=K.shape)
+        out.has_sorted_indices = K.has_sorted_indices
+        return out
 
     def _Kslots(self, rows: NDArray[np.int64], cols: NDArray[np.int64]) -> NDArray[np.int64]:
         """Positions of entries (rows, cols) in the data of the reduced stiffness' fixed pattern
