@@ -43,7 +43,11 @@ PAPER = {"stratified_case1": {"critical_pressure_MPa": 4.64, "propagation_start_
 
 
 def fault_stats(ctl, sim) -> dict:
-    """Contact stress s_c = n·(Ce + σ0)·n + (1 − α)p and total normal stress on the initial fault [MPa]."""
+    """Contact stress s_c = n·(Ce + σ0)·n + (1 − α)p and total normal stress on the initial fault [MPa].
+
+    With the gap law the normal effective stress of a released cell is (1 − r) n·(Ce + σ0)·n, e the
+    total strain (the opening included), so both are taken with that factor there.
+    """
     from topology.contact import band_normals, effective_stress, normal_component
 
     mech, mat, dom = sim.mechanics, sim.material, sim.domain
@@ -52,9 +56,14 @@ def fault_stats(ctl, sim) -> dict:
     n = band_normals(dom.centroids, dom.areas, fault, 1.5 * ctl.settings.delta)
     sig = effective_stress(mech.get("strain"), lam=mat.lam, mu=mat.mu, insitu_stress=ctl._insitu)
     alpha = mech.get("biot_alpha")
-    s_c = (normal_component(sig, n) + (1.0 - alpha) * p)[fault] / 1e6
-    total = (normal_component(sig, n) - alpha * p)[fault] / 1e6
-    is_open = (mech.get("stiffness_factor") < 1) & (ctl.damage > 0)
+    s_n = normal_component(sig, n)
+    if "crack_release" in mech.variables:
+        s_n = s_n * (1.0 - mech.get("crack_release"))
+    s_c = (s_n + (1.0 - alpha) * p)[fault] / 1e6
+    total = (s_n - alpha * p)[fault] / 1e6
+    # the rule's own open set (binary: ρ < 1 and ζ < 1; gap: a crack release)
+    is_open = ctl.contact.open_set(ctl.damage > 0, sim) if ctl.contact is not None else \
+        (mech.get("stiffness_factor") < 1) & (ctl.damage > 0)
     return {"t_h": sim.time / 3600, "p_bar_MPa": sim.schedule(sim.time) / 1e6,
             "fault_pressure_median_MPa": float(np.median(p[fault]) / 1e6),
             "open_cells": int(is_open.sum()), "damaged_cells": int((ctl.damage > 0).sum()),
@@ -133,7 +142,8 @@ def run_scene(name: str, overrides: list[str], after: int, inclusion: str = "ope
     summary = ctl.summary()
     summary.pop("mesh_history", None)
     record = {"scene": f"scenes/{name}.toml", "overrides": overrides, "paper": PAPER.get(name, {}),
-            "inclusion": inclusion, "steps_done": len(walls), "time_reached_s": float(sim.time),
+            "inclusion": inclusion, "contact_law": getattr(ctl.contact, "law", None),
+            "steps_done": len(walls), "time_reached_s": float(sim.time),
             "critical_pressure_MPa": None if ctl.critical_pressure is None else ctl.critical_pressure / 1e6,
             "critical_pressure_step_MPa": (None if ctl.critical_pressure_step is None
                                            else ctl.critical_pressure_step / 1e6),
