@@ -19,7 +19,9 @@ criteria themselves accept has none).
 equal to rounding), so that contact policies (``--contact KEY=VALUE``, a
 :class:`topology.contact.ContactRule` field) can be compared from one state.
 Instrumentation only: it wraps ``ContactRule.update``/``inputs`` and ``Factorization.refreshed``
-and changes nothing they compute.
+and changes nothing they compute. It measures the binary open/closed rule (the ``exits`` need
+its two criteria), so it runs the scene with ``topology.contact_law = "binary"``; the §6.2 scenes
+use the gap law since 299f668.
 """
 
 from __future__ import annotations
@@ -101,10 +103,13 @@ def main(argv: list[str] | None = None) -> int:
 
         scene, ctl = load_state(a.load_state)
     else:
-        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [])
+        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [("topology.contact_law", "binary")])
         ctl = topology.build_controller(scene, build_simulation(scene))
     if a.contact:
         ctl.contact = _with_contact_overrides(ctl.contact, a.contact, ap)
+    if ctl.contact is None or ctl.contact.law != "binary":
+        ap.error("contact_toggles.py measures the binary contact rule; this state has "
+                 f"{getattr(ctl.contact, 'law', None)!r} (save it with --set topology.contact_law=binary)")
     done = len(ctl.mesh_history) - 1 if a.load_state is not None else 0  # steps before this run
     orig_nucleate = ctl._nucleate
 
