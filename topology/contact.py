@@ -59,6 +59,14 @@ net-pressure tip field for an open one.
 
 The band normal is the eigenvector of the smallest eigenvalue of the area-weighted covariance
 of the damaged centroids within ``radius`` of the cell (default 1.5 δ).
+
+**The gap law** (``law = "gap"``, scene key ``topology.contact_law``) replaces the two states
+above, whose criteria are not complementary, by one convex problem: a damaged cell is rock with
+α^f = 1 and a smeared crack of fixed normal n whose opening w = r·[s]₊/(λ + 2μ), r = 1 − ρ0,
+releases the normal effective stress s = n·(Ce + σ0)·n (:mod:`components.mechanics.release`).
+The same s decides open (s > 0) and closed, the open set is found by a primal–dual active-set
+iteration with no held cells, and a toggle is a rank-1 change of the stiffness. A cell's normal
+is set when it is first damaged (its band normal then) and kept (``controller.crack_normals``).
 """
 
 from __future__ import annotations
@@ -398,8 +406,8 @@ class ContactRule:
 
     def crack_normals(self, controller: Any, *, sim: Any | None = None,
                       damage: NDArray[np.bool_] | None = None) -> Array:
-        """The gap law's crack normal per cell: fixed when the cell is first damaged, from the
-        band normals (:meth:`normals`) of the damage at that moment; NaN in intact cells.
+        """The gap law's crack normal per cell: fixed when the cell is first damaged, the band
+        normal (:func:`band_normals`) of the damage at that moment; NaN in intact cells.
 
         A fixed smeared crack: a cell's normal does not turn as damage accumulates around it, so
         a nucleation changes the mechanics only in the cells it damages and those that switch.
@@ -460,8 +468,8 @@ class ContactRule:
 
         The cell energy min_{w ≥ 0} is convex in the strain, so the open set is the solution of a
         convex piecewise-quadratic problem and the iteration (a semi-smooth Newton method) ends
-        when the set repeats; no cell is held. The inputs are rewritten also when only the band
-        normals changed (a nucleation on the same mesh).
+        when the set repeats; no cell is held. The inputs are also rewritten when the open set
+        is unchanged but other inputs differ (a new damaged cell's α^f and crack normal).
         """
         counts: list[int] = []
         seen: set[bytes] = set()

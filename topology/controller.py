@@ -941,7 +941,8 @@ class TopologyController:
         old_mesh = self.simulation.domain.mesh
         self._damage = self._damage[parent]
         self._initial = self._initial[parent]
-        self.crack_normals = self.crack_normals[parent]
+        normals = getattr(self, "crack_normals", None)  # None: a controller pickled before them
+        self.crack_normals = np.full((parent.size, 2), np.nan) if normals is None else normals[parent]
         if self._insitu is not None:
             self._insitu = self._insitu[parent]
         for key in ("strain", "pressure"):
