@@ -68,6 +68,23 @@ def test_interrupted_and_resumed_run_matches_uninterrupted(tmp_path: Path, path:
     _same_outputs(full, killed)
 
 
+def test_resumed_gap_law_topology_run_matches_uninterrupted(tmp_path: Path) -> None:
+    """§6.2 case 1 through its first nucleation (step 58) and two propagation steps, killed after
+    step 59 and resumed from the checkpoint of step 58: the controller's state (damage, crack
+    normals, events) and the mechanics' contact inputs come back, so the events, probes and
+    iterations are those of the uninterrupted run, bit for bit."""
+    scene = load_scene(SCENES_DIR / "stratified_case1.toml",
+                       ["time.end=7.2 h", "time.steps=60", "output.checkpoint_every=58", "output.vtu=false", *QUIET])
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    run(scene, full)
+    with pytest.raises(KeyboardInterrupt):
+        run(scene, killed, progress=_kill_after(59))
+    res = run(scene, killed, resume=True)
+    assert res.resumed_from_step == 58
+    assert res.summary["events"] > 0  # the resumed steps nucleate
+    _same_outputs(full, killed)
+
+
 def _checkpoint_step(path: Path) -> int:
     try:
         with path.open("rb") as fh:
