@@ -19,9 +19,9 @@ criteria themselves accept has none).
 equal to rounding), so that contact policies (``--contact KEY=VALUE``, a
 :class:`topology.contact.ContactRule` field) can be compared from one state.
 Instrumentation only: it wraps ``ContactRule.update``/``inputs`` and ``Factorization.refreshed``
-and changes nothing they compute. It measures the binary open/closed rule (the ``exits`` need
-its two criteria), so it runs the scene with ``topology.contact_law = "binary"``; the §6.2 scenes
-use the gap law since 299f668.
+and changes nothing they compute. ``--law`` chooses the contact law the scene runs with
+(``topology.contact_law``; default ``binary``, which the records in docs/contact-toggles.json are
+of; the §6.2 scenes use ``gap`` since 299f668); the ``exits`` apply that law's own criteria.
 """
 
 from __future__ import annotations
@@ -48,6 +48,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--load-state", type=Path, default=None,
                     help="continue from a benchmarks/profile_scene.py --save-state file for --steps more "
                          "steps, all recorded (--scene and --from-step are ignored)")
+    ap.add_argument("--law", choices=("binary", "gap"), default="binary",
+                    help="the contact law to run (topology.contact_law)")
     ap.add_argument("--contact", action="append", default=[], metavar="KEY=VALUE",
                     help="override a topology.contact setting (a ContactRule field), e.g. relative_violation=0.5")
     a = ap.parse_args(argv)
@@ -84,7 +86,8 @@ def main(argv: list[str] | None = None) -> int:
         out = orig_update(self, controller, *args, **kw)
         if rec["on"]:  # the settled open set against what the criteria ask without the two-switch limit
             now = self.open_set(controller._damage, controller.simulation)
-            want = self.wanted_open(controller)
+            want = self.wanted_open(controller) if self.law == "binary" else \
+                controller._damage & (self.gap_drive(controller) > 0.0)
             rec["exits"].append({"resolves": int(out), "open": int(now.sum()),
                                  "want_open": int((want & ~now).sum()), "want_closed": int((now & ~want).sum())})
         return out
@@ -103,13 +106,12 @@ def main(argv: list[str] | None = None) -> int:
 
         scene, ctl = load_state(a.load_state)
     else:
-        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [("topology.contact_law", "binary")])
+        scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", [("topology.contact_law", a.law)])
         ctl = topology.build_controller(scene, build_simulation(scene))
     if a.contact:
         ctl.contact = _with_contact_overrides(ctl.contact, a.contact, ap)
-    if ctl.contact is None or ctl.contact.law != "binary":
-        ap.error("contact_toggles.py measures the binary contact rule; this state has "
-                 f"{getattr(ctl.contact, 'law', None)!r} (save it with --set topology.contact_law=binary)")
+    if ctl.contact is None or ctl.contact.law != a.law:
+        ap.error(f"--law {a.law}: this state has the contact law {getattr(ctl.contact, 'law', None)!r}")
     done = len(ctl.mesh_history) - 1 if a.load_state is not None else 0  # steps before this run
     orig_nucleate = ctl._nucleate
 
@@ -155,8 +157,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"contact updates: {len(exits)}; settled with cells whose criterion still asks to switch "
               f"(held by the two-switch limit): {sum(b > 0 for b in bad)}, median {np.median(bad):.0f}, "
               f"max {max(bad)} cells (of a median {np.median([e['open'] for e in exits]):.0f} open)")
+    per = [n for s in steps for n in s["resolves_per_nucleation_update"]]
+    if per:
+        print(f"re-solves per contact update after a nucleation: median {np.median(per):.1f}, "
+              f"90th percentile {np.percentile(per, 90):.0f}, max {max(per)} ({len(per)} updates)")
     if a.json is not None:
-        a.json.write_text(json.dumps({"scene": a.scene, "steps": steps}, indent=1) + "\n")
+        a.json.write_text(json.dumps({"scene": a.scene, "law": a.law, "steps": steps}, indent=1) + "\n")
     return 0
 
 

@@ -56,9 +56,7 @@ def fault_stats(ctl, sim) -> dict:
     n = band_normals(dom.centroids, dom.areas, fault, 1.5 * ctl.settings.delta)
     sig = effective_stress(mech.get("strain"), lam=mat.lam, mu=mat.mu, insitu_stress=ctl._insitu)
     alpha = mech.get("biot_alpha")
-    s_n = normal_component(sig, n)
-    if "crack_release" in mech.variables:
-        s_n = s_n * (1.0 - mech.get("crack_release"))
+    s_n = normal_component(sig, n) * (1.0 - mech.get("crack_release"))
     s_c = (s_n + (1.0 - alpha) * p)[fault] / 1e6
     total = (s_n - alpha * p)[fault] / 1e6
     # the rule's own open set (binary: ρ < 1 and ζ < 1; gap: a crack release)

@@ -352,22 +352,23 @@ class ContactRule:
         closing = np.where(now, -(mat.lam + 2.0 * mat.mu) * normal_component(e, n), -np.inf)
         return now, opening, closing
 
-    def normals(self, controller: Any, *, sim: Any | None = None,
-                damage: NDArray[np.bool_] | None = None) -> Array:
-        """:func:`band_normals` of the controller's damage (or ``damage`` on ``sim``'s mesh),
-        computed once per damage mask and mesh (the contact iterations of one update re-read them
-        with the damage unchanged), and after a nucleation on the same mesh only around the new
-        cells."""
-        dom = (sim or controller.simulation).domain
-        dmg = controller._damage if damage is None else np.asarray(damage, bool)
-        radius = self.radius if self.radius is not None else 1.5 * controller.settings.delta
+    def _radius(self, controller: Any) -> float:
+        """The band normals' neighbourhood [m]: ``radius``, else 1.5 δ."""
+        return self.radius if self.radius is not None else 1.5 * controller.settings.delta
+
+    def normals(self, controller: Any) -> Array:
+        """:func:`band_normals` of the controller's damage, computed once per damage mask and
+        mesh (the contact iterations of one update re-read them with the damage unchanged), and
+        after a nucleation on the same mesh only around the new cells (the binary law's)."""
+        dom, dmg = controller.simulation.domain, controller._damage
+        radius = self._radius(controller)
         cached = self._normals.get("last")
         previous = None
         if cached is not None and cached[0] is dom and cached[3] == radius:
             if np.array_equal(cached[1], dmg):
                 return cached[2]
             previous = cached[1:3]  # the same mesh: recompute only around the cells that changed
-        n = band_normals(dom.centroids, dom.areas, dmg, radius, previous=previous)
+        n = band_normals(dom.centroids, controller._areas(), dmg, radius, previous=previous)
         self._normals["last"] = (dom, dmg.copy(), n, radius)
         return n
 
@@ -426,7 +427,7 @@ class ContactRule:
         need = dmg & np.isnan(stored[:, 0])
         if need.any():
             stored = stored.copy()
-            radius = self.radius if self.radius is not None else 1.5 * controller.settings.delta
+            radius = self._radius(controller)
             stored[need] = band_normals(dom.centroids, dom.areas, dmg, radius, only=need)[need]
             if parent is None and dom is controller.simulation.domain:
                 controller.crack_normals = stored

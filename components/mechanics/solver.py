@@ -604,7 +604,9 @@ class MechanicsSolver(ComponentBase):
         each cell (rows 3j + a), where a P2 σ̄_t, linear in the cell, is known exactly. With
         ``reduced`` False, S_u acts on the full u instead (c = ζσ̄0, S_u = diag(ρK_b) D).
         """
-        key = (form, reduced, *self._versions(*(k for k in self._inputs if k != "pressure")))
+        # the release does not enter the exchanged σ̄ (module docstring): a contact toggle keeps these
+        key = (form, reduced, *self._versions(*(k for k in self._inputs
+                                                if k not in ("pressure", "crack_release", "crack_angle"))))
         cache = self._stress_cache
         if cache.get((form, reduced), (None,))[0] != key:
             s0 = self._raw_prestress()  # released cells: the exchange keeps α ε_v (module docstring)

@@ -67,8 +67,8 @@ def test_open_band_volume_lies_between_the_sneddon_volumes_of_segment_and_band(u
     v = _volume(unstressed)
     v_segment = sneddon_volume(half_length=A, pressure=P_NET, E=E, nu=NU)
     v_band = sneddon_volume(half_length=A + DELTA / 2, pressure=P_NET, E=E, nu=NU)
-    # the band's effective length lies between its segment and its ends (measured 1.076 × the
-    # segment's volume at δ/4 and 1.081 at δ/8); a wrong E' or a missing release misses the range
+    # the band's effective length lies between its segment and its ends (1.076 × the segment's
+    # volume here); a wrong E' or a missing release misses the range
     assert v_segment < v < v_band
 
 
@@ -84,7 +84,7 @@ def test_compression_opens_the_band_with_the_net_pressure(domain, unstressed):
     ratio = _volume(ctl) / _volume(unstressed)
     # superposition of the sharp crack gives 1. The band's cells keep their tangential stiffness
     # and the tangential part of σ0 (only the normal is released), a compression along the band
-    # that can only shut it a little: measured 0.932 at δ/4 and δ/8 (δ/a = 1/8)
+    # that can only shut it a little: 0.932 here (δ/a = 1/8)
     assert 0.9 < ratio <= 1.0
 
 

@@ -131,6 +131,7 @@ def test_reduced_and_full_stiffness_agree(block):
     m = _uniaxial(block, 0, crack_release=np.linspace(0, 0.95, block.n_cells), crack_angle=0.25)
     ms = m.system()
     Kr = (ms.T.T @ ms.K @ ms.T).toarray()
+    # the same entries summed in a different order (slot by slot against sparse products): round-off
     np.testing.assert_allclose(m._reduced_stiffness().toarray(), Kr, rtol=0, atol=1e-12 * np.abs(Kr).max())
 
 
