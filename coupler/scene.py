@@ -994,6 +994,9 @@ class Topology:
     inclusion_diameter: float | None = param(Quantity("m", gt=0), None, "d [m]; default δ")
     nucleation_fraction: float = param(Number(gt=0), 1.0, "|ω^β| per nucleation as a fraction of πd²/4 [-]")
     max_inner_iterations: int = param(Integer(ge=1), 400, "cap on nucleations per coupling step")
+    per_front: bool = param(Boolean(), True,
+                            "one inclusion per connected part of ω* that alone reaches A_n (true), or one "
+                            "inclusion over all of ω* per iteration as in seed eq. (44) (false)")
     calibration: float | None = param(Number(gt=0), None,
                                       "c in κ_δ = c·G_c/δ [-]; default: the Griffith calibration (docs/topology.md)")
     unilateral: bool | None = param(Boolean(), None,

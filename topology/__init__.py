@@ -97,7 +97,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
     ``inclusion_diameter`` [m], ``nucleation_fraction``, ``calibration``,
     ``prestress_follows_damage`` (default: true when there is an in-situ stress),
     ``unilateral`` (no nucleation where tr e ≤ 0; default: on when damaged cells shed a
-    compressive in-situ stress, see docs/topology.md), ``max_inner_iterations``, and ``refinement``
+    compressive in-situ stress, see docs/topology.md), ``max_inner_iterations``, ``per_front``, and ``refinement``
     with ``enabled``, ``size`` [m],
     ``radius`` [m], ``ahead`` [m], ``trigger`` [m], ``max_cells``, ``direction`` and
     ``candidates`` [m]. δ is ``fault.width`` (or ``topology.delta``).
@@ -128,6 +128,7 @@ def settings_from_scene(scene: Any, *, insitu_nonzero: bool = False,
         "calibration": float(_first(topo, ("calibration",), CALIBRATION_C)),
         "prestress_follows_damage": bool(_get(topo, "prestress_follows_damage", insitu_nonzero)),
         "max_inner_iterations": int(_get(topo, "max_inner_iterations", 400)),
+        "per_front": bool(_get(topo, "per_front", True)),
         "unilateral": bool(_first(topo, ("unilateral",), insitu_compressive)),
         "insitu_in_derivative": bool(_get(topo, "insitu_in_derivative", False)),
         "refinement": refinement,

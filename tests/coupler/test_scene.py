@@ -372,3 +372,15 @@ def test_gap_contact_law_is_refused_where_it_does_not_apply(overrides, key, allo
     err = _error(case1, [("topology.contact_law", "smeared")])
     assert "topology.contact_law" in str(err)
     assert "'gap'" in str(err)
+
+
+def test_per_front_reaches_the_controller_and_is_validated() -> None:
+    from topology import settings_from_scene
+
+    case1 = SCENES_DIR / "stratified_case1.toml"
+    for value in (True, False):
+        scene = load_scene(case1, [("topology.per_front", value)])
+        assert settings_from_scene(scene).per_front is value
+    err = _error(case1, [("topology.per_front", "sometimes")])
+    assert "topology.per_front" in str(err)
+    assert "'sometimes'" in str(err)

@@ -161,6 +161,46 @@ def test_events_report_time_pressure_cells_area(grown):
     assert ctl.nucleated_area == pytest.approx(sum(e.area for e in ctl.events), rel=1e-9)
 
 
+def _two_fronts(ctl, strong: float, weak: float):
+    """A synthetic D_T F with two separate parts of ω*, each alone larger than A_n: one around
+    the +x tip at ``strong`` and one around the −x tip at ``weak`` (graded, so β is resolvable)."""
+    c = ctl.simulation.domain.centroids
+    areas = ctl.simulation.domain.areas
+    td = np.ones(c.shape[0])
+    for x0, level in ((SMALL.a + 0.1, strong), (-SMALL.a - 0.1, weak)):
+        d = np.hypot(c[:, 0] - x0, c[:, 1])
+        near = np.flatnonzero(d < 3 * SMALL.delta)
+        assert areas[near].sum() > 4 * ctl.settings.nucleation_area  # each part alone reaches A_n
+        td[near] = level * (2.0 - d[near] / (3 * SMALL.delta))  # most negative at the centre
+    return td
+
+
+@pytest.mark.parametrize("per_front", [True, False])
+def test_selection_per_front_or_over_all_of_omega_star(grown, per_front):
+    """per_front: one inclusion of ≤ A_n in each part of ω* that alone reaches A_n; otherwise seed
+    eq. (44) over all of ω*: a part whose D_T F is 20× weaker than the global minimum gets nothing."""
+    import dataclasses
+
+    ctl, _, _ = grown
+    saved = ctl.settings
+    ctl.settings = dataclasses.replace(saved, per_front=per_front)
+    try:
+        td = _two_fronts(ctl, strong=-20.0, weak=-1.0)
+        _beta, omega = ctl._select(td, td < 0)
+    finally:
+        ctl.settings = saved
+    areas = ctl.simulation.domain.areas
+    x = ctl.simulation.domain.centroids[:, 0]
+    a_strong, a_weak = areas[omega & (x > 0)].sum(), areas[omega & (x < 0)].sum()
+    an = ctl.settings.nucleation_area
+    assert 0.5 * an < a_strong <= an * (1 + 1e-12)  # the bisection fills A_n to within a cell ring
+    if per_front:
+        assert 0.5 * an < a_weak <= an * (1 + 1e-12)
+    else:
+        assert a_weak == 0.0
+        assert np.all(td[omega] < -1.0 * 2.0)  # a threshold set of the global minimum only
+
+
 def test_frozen_pressure_resolve_matches_a_fresh_solve(grown):
     """After the inner loop the mechanics state equals a fresh solve with the final inputs."""
     ctl, _, _ = grown
