@@ -33,7 +33,8 @@ Why the refinements happen and what another refinement setting does::
 their distance to the points refined before, the nearest coarse cell, the candidate cells) and one
 per nucleation (its cells' centroids, how many are coarser than the target size), and prints
 :func:`trace_summary`. ``--refinement KEY=VALUE`` replaces a ``topology.refinement`` setting (SI
-value) for the profiled steps; ``--set`` is a scene override for a run from the start.
+value) for the profiled steps, ``--topology KEY=VALUE`` a field of ``TopologySettings`` (for
+example ``per_front=false``); ``--set`` is a scene override for a run from the start.
 ``--compare-traces`` gives the distances between the nucleated cells of two traces of the same
 steps, ``--compare-states`` those between the damage of two saved states.
 """
@@ -307,19 +308,30 @@ def compare_damage(a, b) -> str:
     return "\n".join(lines)
 
 
-def _profiled_settings(settings, max_nucleations: int | None, refinement: list[str]):
-    """``settings`` with the cap of nucleations and the ``KEY=VALUE`` refinement settings replaced."""
-    if max_nucleations is not None:
-        settings = dataclasses.replace(settings, max_inner_iterations=max_nucleations)
+def _key_values(items: list[str]) -> dict:
+    """``KEY=VALUE`` strings as a dict; values parsed as JSON (numbers, true/false, null) or kept as words."""
     kw = {}
-    for item in refinement:
+    for item in items:
         key, _, value = item.partition("=")
         try:
-            kw[key] = json.loads(value)  # numbers, true/false, null
+            kw[key] = json.loads(value)
         except json.JSONDecodeError:
-            kw[key] = value  # a word
+            kw[key] = value
+    return kw
+
+
+def _profiled_settings(settings, max_nucleations: int | None, refinement: list[str],
+                       topology: list[str] = ()):
+    """``settings`` with the cap of nucleations and the ``KEY=VALUE`` refinement and topology settings
+    replaced (a field that the settings do not have raises TypeError)."""
+    if max_nucleations is not None:
+        settings = dataclasses.replace(settings, max_inner_iterations=max_nucleations)
+    kw = _key_values(refinement)
     if kw:
         settings = dataclasses.replace(settings, refinement=dataclasses.replace(settings.refinement, **kw))
+    kw = _key_values(list(topology))
+    if kw:
+        settings = dataclasses.replace(settings, **kw)
     return settings
 
 
@@ -338,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="write why each refinement of the profiled steps happened (JSON lines) to this file")
     ap.add_argument("--refinement", action="append", default=[], metavar="KEY=VALUE",
                     help="a topology.refinement setting for the profiled steps (SI value), repeatable")
+    ap.add_argument("--topology", action="append", default=[], metavar="KEY=VALUE",
+                    help="a TopologySettings field for the profiled steps (e.g. per_front=false), repeatable")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="scene override (as tdfrac run --set), for a run from the start")
     ap.add_argument("--compare-traces", type=Path, nargs=2, default=None, metavar=("A", "B"),
@@ -373,6 +387,10 @@ def main(argv: list[str] | None = None) -> int:
 
         scene = load_scene(ROOT / "scenes" / f"{a.scene}.toml", a.overrides)
         ctl = topology.build_controller(scene, build_simulation(scene))
+    try:  # bad --refinement / --topology keys fail now, not after the unprofiled steps
+        _profiled_settings(ctl.settings, a.max_nucleations, a.refinement, a.topology)
+    except (TypeError, ValueError) as exc:
+        ap.error(f"--refinement/--topology: {exc}")
     trace = RefinementTrace() if a.trace_refinements is not None else None
     n_events = 0  # events before the profiled steps
     sim = ctl.simulation
@@ -381,7 +399,7 @@ def main(argv: list[str] | None = None) -> int:
     for k in range(a.steps):
         t1, c1 = time.perf_counter(), time.process_time()
         if k == a.from_step:
-            ctl.settings = _profiled_settings(ctl.settings, a.max_nucleations, a.refinement)
+            ctl.settings = _profiled_settings(ctl.settings, a.max_nucleations, a.refinement, a.topology)
             n_events = len(ctl.events)
             if trace is not None:
                 trace.install()

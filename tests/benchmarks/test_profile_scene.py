@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import topology
 from coupler.build import build_simulation
@@ -67,3 +68,14 @@ def test_saved_run_continues(tmp_path):
     b = np.random.default_rng(0).standard_normal(A.shape[0])
     x = m3._factor.solve(b)
     assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+
+
+def test_profiled_settings_replace_topology_fields_and_refuse_unknown_ones():
+    ps = _profile_scene()
+    scene = load_scene(ROOT / "scenes" / "pressurized_crack.toml", [])
+    settings = topology.settings_from_scene(scene)
+    got = ps._profiled_settings(settings, 7, ["ahead=0.5"], ["per_front=false"])
+    assert (got.max_inner_iterations, got.refinement.ahead, got.per_front) == (7, 0.5, False)
+    assert settings.per_front is True  # the scene's settings are not touched
+    with pytest.raises(TypeError, match="per_fronts"):
+        ps._profiled_settings(settings, None, [], ["per_fronts=false"])
