@@ -485,12 +485,14 @@ TOPO_HEAD = """## Topology scenes: critical pressure and damage
 Horizons that cover the first nucleation and early propagation: 1.8 h of the seed's §6.1
 examples (p_c at ≈ 1.5 h, 1000 s of propagation after it), 60 paper steps (7.2 h) of the
 §6.2 stratified case 1 (its first nucleation is inside the paper's step 58, then 2 steps of
-propagation; the contact rule of `insitu_stress.follows_damage = "open"` with the open-crack D_T) and 19.3 s of the
+propagation; the contact rule of `insitu_stress.follows_damage = "open"` with the gap law and the open-crack D_T;
+the §6.1 and §6.2 rows rerun at 6ce19aa, when the paper scenes moved to the selection of seed eq. (44),
+with the same events, areas and p_c as before) and 19.3 s of the
 Griffith scene (p_c at ≈ 19.15 s). The paper's setting is Δt = 24 h/200 = 432 s (Griffith:
 1 s); the fixed runs divide it by 1, 4 and 16 (§6.2: 1 and 4), and the finest fixed run is
-the reference for p_c and damage (§6.2: the Δt/4 run was stopped after 42 min of CPU, past
-t = 25 704 s of the 25 920 s horizon, in the contact re-solves of its propagation steps, so
-its table has the paper's step and the adaptive run only). The adaptive runs start with the paper's step; their
+the reference for p_c and damage (§6.2: Δt/4; with the binary contact rule that run had been
+stopped after 42 min of CPU in the contact re-solves of its propagation steps, with the gap law it
+takes 38 s). The adaptive runs start with the paper's step; their
 pressure scale is |p̄(horizon)| (the ramp has not reached its 8 MPa cap), which sets their
 event_dt. The controller locates p_c *inside* a step from the quadratic dependence of D_T
 on the load, so every setting's p_c is much better than r·Δt. Damage is compared as the
@@ -498,9 +500,8 @@ nucleated area |ω \\ ω0| at the horizon (the damaged area less the initial fau
 p_c" is the CPU time at the end of the first accepted step past the located onset (the
 scene build included); "CPU" is the whole run. One run per setting (a topology run is
 minutes); the machine was loaded by the other engineers' jobs during these runs (1-minute
-load average 6–11 on the 2 cores for the Griffith rows, 4–6 for the §6.1 rows, rerun when
-their scenes began to refine the candidate cells, about 3 for the §6.2 rows), which inflates
-wall times far more than CPU times.
+load average 6–11 on the 2 cores for the Griffith rows, about 2 for the §6.1 and §6.2 rows of the
+rerun at 6ce19aa), which inflates wall times far more than CPU times.
 """
 
 DOC_READING = """
@@ -520,11 +521,11 @@ What to pick:
   horizon grows as the steps shrink (the fixed rows) — and the adaptive runs pay. At
   `accuracy = 1e-2` the §6.1 runs reproduce the nucleated area of the finest fixed run
   (Δt/16) to 0.1 % with a tenth or less of its solves and less CPU (ratios above); at 3e-2
-  they match the Δt/4 run at about its CPU. The §6.2 case 1 at 1e-2 grows three times the
-  damage of the paper-step run (103 events against 33) for five times its CPU: its steps after
-  the onset are larger, and each runs up to the cap of 100 nucleations at frozen pressure, each
-  followed by contact re-solves; without a finished Δt/4 reference (its run was stopped) it is
-  not known which is closer to converged. The cost of a
+  they match the Δt/4 run at about its CPU. The §6.2 case 1 (gap law) is the other way round:
+  the horizon ends two steps after the onset, and the Δt/4 reference grows 2.8× the nucleated
+  area of the paper-step run (31 events against 11), so neither the paper's step nor the
+  adaptive run at 1e-2 (9 events, −71 % of the reference's area, for 6.1 s of CPU against 38.2 s)
+  has converged damage at this horizon; finer or more accurate runs were not made. The cost of a
   propagation step is the re-factorisation of the block system after the damage changed,
   the nucleations (a mechanics re-solve each) and the refinements (a rebuild each); the
   last two are set by the damage grown, not by the steps, so the gain is bounded by the
@@ -544,8 +545,9 @@ What to pick:
   each adaptive step of a new size refactorises it, so a fixed step (the paper's or Δt/4)
   reaches p_c for less CPU than the adaptive runs on §6.1 and the Griffith scene. On §6.2
   case 1 the onset is located inside the step as well (the contact gate applied along the
-  step): the paper's step and the adaptive run agree to 0.11 % (4.5875 / 4.5825 MPa), and the
-  adaptive run, whose error control takes large steps up to the onset, reaches it with less CPU.
+  step): the paper's step, Δt/4 and the adaptive run agree to 0.2 % (4.6379 / 4.6386 / 4.6293
+  MPa), and the adaptive run, whose error control takes large steps up to the onset, reaches it
+  with less CPU (6.1 s against 9.9 s).
   What to pick for p_c alone: the fixed paper steps.
 * The Griffith scene (4e4 cells) is the extreme case: nearly all of its cost is the
   nucleation step and its refinement, so adaptive steps cost 1.1–1.7× the CPU at equal p_c
