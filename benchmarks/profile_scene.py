@@ -82,7 +82,7 @@ class _StatePickler(pickle.Pickler):
         from components.fem import Factorization
 
         if isinstance(obj, Factorization):  # by reference to components.fem, not to this script
-            return functools.partial(Factorization, spd=obj.spd, backend=obj._backend_request), (obj._A,)
+            return functools.partial(Factorization, spd=obj.spd, backend=obj._backend_request, ldl=obj.ldl), (obj._A,)
         if isinstance(obj, spla.SuperLU):
             return type(None), ()
         return NotImplemented

@@ -534,12 +534,18 @@ class Factorization:
     the same factor skip the check: it would cost a mat-vec per coupling iteration.
     """
 
-    def __init__(self, A: sp.spmatrix, *, spd: bool = True, backend: str = "auto") -> None:
+    def __init__(self, A: sp.spmatrix, *, spd: bool = True, backend: str = "auto", ldl: bool = False) -> None:
         if backend not in ("auto", "superlu", "cholmod"):
             raise ValueError(f"Factorization backend = {backend!r}: allowed 'auto', 'superlu', 'cholmod'")
+        if ldl and backend != "cholmod":
+            raise ValueError("Factorization ldl=True (a quasi-definite LDLᵀ) needs backend='cholmod'")
         A = sp.csc_matrix(A)
         self.shape = A.shape
         self.spd = spd
+        #: CHOLMOD's simplicial LDLᵀ without pivoting, for symmetric quasi-definite matrices
+        #: (a positive definite and a negative definite diagonal block, as the Biot block system):
+        #: every symmetric ordering has such a factorisation, and it takes low-rank updates
+        self.ldl = ldl
         self._backend_request = backend
         self.n_factorizations = 1
         #: low-rank updates applied over this object's life, and their summed rank
@@ -559,7 +565,7 @@ class Factorization:
         if backend == "cholmod" and cholesky is None:
             raise ImportError("Factorization backend 'cholmod' needs scikit-sparse (sksparse.cholmod)")
         if cholesky is not None:  # pragma: no cover - optional dependency
-            self._chol = cholesky(A)
+            self._chol = cholesky(A, mode="simplicial") if ldl else cholesky(A)
             self._solve = self._chol
             self.backend = "cholmod"
             return
@@ -586,7 +592,7 @@ class Factorization:
         since the update would cost about as much."""
         A = sp.csc_matrix(A)
         if A.shape != self.shape or not self.updatable:
-            return Factorization(A, spd=self.spd, backend=self._backend_request)
+            return Factorization(A, spd=self.spd, backend=self._backend_request, ldl=self.ldl)
         delta = _change(self._A, A)
         if delta.nnz == 0:
             self._A = A
@@ -617,7 +623,7 @@ class Factorization:
 
     def _refactorised(self, A: sp.csc_matrix) -> Factorization:
         if self._chol is not None and _same_pattern(A, self._A):  # pragma: no cover - optional
-            if self._simplicial:
+            if self._simplicial and not self.ldl:
                 # an update turned the factor simplicial (cholmod_updown needs LDLᵀ), and
                 # cholesky_inplace would refactorise it simplicially, several times slower than
                 # supernodally: start again from the (supernodal) symbolic analysis, kept per
@@ -629,13 +635,13 @@ class Factorization:
                 self._order = None
                 self._simplicial = False
             else:
-                self._chol.cholesky_inplace(A)  # keeps the symbolic analysis
+                self._chol.cholesky_inplace(A)  # keeps the symbolic analysis (simplicial LDLᵀ stays so)
             self._A = A
             self.n_factorizations += 1
             self._updated = False
             _COUNTS["factorizations"] += 1
             return self
-        return Factorization(A, spd=self.spd, backend=self._backend_request)
+        return Factorization(A, spd=self.spd, backend=self._backend_request, ldl=self.ldl)
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
         """Solve ``A x = b``."""
@@ -659,7 +665,7 @@ class Factorization:
             return x
         self.n_fallbacks += 1
         _COUNTS["fallbacks"] += 1
-        fresh = Factorization(self._A, spd=self.spd, backend=self._backend_request)
+        fresh = Factorization(self._A, spd=self.spd, backend=self._backend_request, ldl=self.ldl)
         self._chol, self._solve, self._order = fresh._chol, fresh._solve, None
         self._simplicial = False
         self.n_factorizations += 1

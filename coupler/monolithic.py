@@ -13,7 +13,13 @@ It needs the assembled operators, so it runs on the in-process solvers only; a b
 factorisation is kept while the coefficients and Δt do not change. The matrix is scaled
 symmetrically (unit diagonal magnitudes) and factorised by SuperLU with a symmetric ordering
 and no pivoting, which performance.md §4 found essential for accuracy and speed on this
-saddle-point system.
+saddle-point system. With ``block_solver = "cholmod"`` the scaled block, quasi-definite (K and
+the flow block SPD), is factorised by CHOLMOD's simplicial LDLᵀ, which such a matrix has for every
+symmetric ordering, and a change of few rows (a contact toggle, a few damaged cells) is a
+low-rank update of that factor (:meth:`components.fem.Factorization.refreshed`, residual-checked)
+instead of a refactorisation. The scaling is then kept from the first factorisation, so that a
+local change of the block stays a local change of the scaled matrix. An updated factor solves to
+rounding, not bit for bit like a fresh one.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from components.fem import Factorization, _cholmod
 from components.flow import FlowSolver
 from components.interface import mean_stress_names
 from components.mechanics import MechanicsSolver
@@ -55,6 +62,10 @@ class MonolithicCoupler:
         self.reports: list[StepReport] = []
         self._key: str | None = None
         self.n_factorizations = 0
+        self._factor: Factorization | None = None  # block_solver = "cholmod"
+        if self.settings.block_solver == "cholmod" and _cholmod() is None:
+            raise ImportError("coupling.block_solver = 'cholmod' needs scikit-sparse (pip install "
+                              "'tdfrac[cholmod]'); allowed without it: 'superlu'")
 
     def initialize(self, start_time: float = 0.0) -> None:
         p0 = self.flow.get("initial_pressure")
@@ -81,14 +92,21 @@ class MonolithicCoupler:
         self._free, self._D = free, fs.dirichlet
         self._ms, self._fs, self._S = ms, fs, S
         J = sp.bmat([[Kr, -Br[:, free]], [-Br[:, free].T, -S[free][:, free]]]).tocsc()
-        d = np.sqrt(np.maximum(np.abs(J.diagonal()), 1e-300))
-        self._scale = 1.0 / d
+        ldl = self.settings.block_solver == "cholmod"
+        if not (ldl and self._factor is not None and self._factor.shape == J.shape):
+            d = np.sqrt(np.maximum(np.abs(J.diagonal()), 1e-300))
+            self._scale = 1.0 / d
         Ds = sp.diags(self._scale)
-        # symmetric ordering without pivoting: the scaled block is quasi-definite (K and S SPD),
-        # which has an LDLᵀ-type factorisation for every symmetric ordering; 1.8× faster than
-        # COLAMD with partial pivoting at 5.7e4 unknowns, same residual (≈ 1e-11; performance.md §4)
-        self._lu = spla.splu((Ds @ J @ Ds).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                             options={"SymmetricMode": True})
+        A = (Ds @ J @ Ds).tocsc()
+        if ldl:  # a low-rank update of the kept LDLᵀ when few rows changed, else a refactorisation
+            self._factor = (Factorization(A, backend="cholmod", ldl=True)
+                            if self._factor is None or self._factor.shape != A.shape else self._factor.refreshed(A))
+        else:
+            # symmetric ordering without pivoting: the scaled block is quasi-definite (K and S SPD),
+            # which has an LDLᵀ-type factorisation for every symmetric ordering; 1.8× faster than
+            # COLAMD with partial pivoting at 5.7e4 unknowns, same residual (≈ 1e-11; performance.md §4)
+            self._lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                                 options={"SymmetricMode": True})
         self._Br, self._Kr = Br, Kr
         self._key = key
         self.n_factorizations += 1
@@ -114,7 +132,8 @@ class MonolithicCoupler:
         rhs_p_full = ms.B.T @ (ms.u_D - un) - (fs.M_S + fs.A_beta) @ pn
         rhs_p = rhs_p_full[free] + self._S[free][:, D] @ pD
         rhs = np.concatenate([rhs_u, rhs_p]) * self._scale
-        sol = self._lu.solve(rhs) * self._scale
+        solver = self._factor if self.settings.block_solver == "cholmod" else self._lu
+        sol = solver.solve(rhs) * self._scale
         p = np.empty(f.n_nodes)
         p[free], p[D] = sol[nr:], pD
         u = ms.T @ sol[:nr] + ms.u_D

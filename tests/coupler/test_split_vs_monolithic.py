@@ -153,3 +153,41 @@ def test_split_with_a_released_band_matches_monolithic(make_mandel):
     plain, *_ = make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic"))
     plain.run(times=np.linspace(0, 500.0, 6)[1:])
     assert _rel(plain.field("pressure"), mono.field("pressure")) > 1e-3
+
+
+def test_cholmod_ldl_block_matches_superlu_and_updates_on_a_contact_toggle(make_mandel):
+    """block_solver = "cholmod": the LDLᵀ of the quasi-definite block solves the same system as
+    SuperLU's LU (both direct: agreement to rounding, bound 1e-10), and when a band of cells is
+    released between steps (a contact toggle, a few rows) the kept factor is updated by low rank,
+    not refactorised, and still gives SuperLU's fresh solution."""
+    pytest.importorskip("sksparse.cholmod")
+    runs = []
+    for solver in ("superlu", "cholmod"):
+        sim, *_ = make_mandel(h=2.0, coupling=CouplingSettings(scheme="monolithic", block_solver=solver))
+        sim.run(times=[100.0, 200.0])
+        c = sim.domain.centroids
+        mid = 0.5 * c.max(axis=0)
+        band = np.argsort(np.hypot(*(c - mid).T))[:8]  # 8 cells: a few rows of the 805-unknown block
+        sim.mechanics.set("crack_release", np.where(np.isin(np.arange(len(c)), band), 0.9, 0.0))
+        sim.mechanics.set("crack_angle", 0.5 * np.pi + 0.3)
+        sim.run(times=[300.0, 400.0])
+        runs.append(sim)
+    lu, ldl = runs
+    for name in ("pressure", "displacement", "mean_total_stress"):
+        assert _rel(ldl.field(name), lu.field(name)) < 1e-10, name
+    f = ldl.coupler._factor
+    assert f.ldl
+    assert f.n_factorizations == 1  # the release was an update, not a refactorisation
+    assert f.n_updates == 1
+    assert f.update_rank > 0
+    assert lu.coupler.n_factorizations == ldl.coupler.n_factorizations == 2  # both re-assembled once
+
+
+def test_cholmod_block_solver_is_refused_without_scikit_sparse(make_mandel, monkeypatch):
+    import coupler.monolithic as mono
+
+    monkeypatch.setattr(mono, "_cholmod", lambda: None)
+    with pytest.raises(ImportError, match=r"coupling.block_solver = 'cholmod' needs scikit-sparse"):
+        make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic", block_solver="cholmod"))
+    with pytest.raises(ValueError, match=r"coupling.block_solver = 'mumps'"):
+        CouplingSettings(scheme="monolithic", block_solver="mumps")
