@@ -17,8 +17,9 @@ saddle-point system. With ``block_solver = "cholmod"`` the scaled block, quasi-d
 the flow block SPD), is factorised by CHOLMOD's simplicial LDLᵀ, which such a matrix has for every
 symmetric ordering, and a change of few rows (a contact toggle, a few damaged cells) is a
 low-rank update of that factor (:meth:`components.fem.Factorization.refreshed`, residual-checked)
-instead of a refactorisation. The scaling is then kept from the first factorisation, so that a
-local change of the block stays a local change of the scaled matrix. An updated factor solves to
+instead of a refactorisation. The scaling is then kept from the first factorisation and the
+block is embedded in a kept pattern, so that a local change of the block stays a local change of
+the scaled matrix and a refactorisation is numeric only. An updated factor solves to
 rounding, not bit for bit like a fresh one.
 """
 
@@ -30,7 +31,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from components.fem import Factorization, _cholmod
+from components.fem import Factorization, FixedPattern, _cholmod
 from components.flow import FlowSolver
 from components.interface import mean_stress_names
 from components.mechanics import MechanicsSolver
@@ -39,6 +40,10 @@ from components.threads import single_blas_thread
 from .settings import CouplingSettings, StepReport
 
 __all__ = ["MonolithicCoupler"]
+
+#: block_solver = "cholmod": a change of the block touching at most this many rows is a low-rank
+#: update of its LDLᵀ (the §6.2 contact updates change ~1e3 rows of a 3e5-row block per step)
+BLOCK_UPDATE_ROWS = 4000
 
 
 def _digest(*arrays) -> str:
@@ -63,6 +68,7 @@ class MonolithicCoupler:
         self._key: str | None = None
         self.n_factorizations = 0
         self._factor: Factorization | None = None  # block_solver = "cholmod"
+        self._pattern: FixedPattern | None = None  # its block's pattern, explicit zeros included
         if self.settings.block_solver == "cholmod" and _cholmod() is None:
             raise ImportError("coupling.block_solver = 'cholmod' needs scikit-sparse (pip install "
                               "'tdfrac[cholmod]'); allowed without it: 'superlu'")
@@ -99,8 +105,10 @@ class MonolithicCoupler:
         Ds = sp.diags(self._scale)
         A = (Ds @ J @ Ds).tocsc()
         if ldl:  # a low-rank update of the kept LDLᵀ when few rows changed, else a refactorisation
+            A = self._on_fixed_pattern(A)
             self._factor = (Factorization(A, backend="cholmod", ldl=True)
-                            if self._factor is None or self._factor.shape != A.shape else self._factor.refreshed(A))
+                            if self._factor is None or self._factor.shape != A.shape
+                            else self._factor.refreshed(A, max_rank=BLOCK_UPDATE_ROWS))
         else:
             # symmetric ordering without pivoting: the scaled block is quasi-definite (K and S SPD),
             # which has an LDLᵀ-type factorisation for every symmetric ordering; 1.8× faster than
@@ -110,6 +118,20 @@ class MonolithicCoupler:
         self._Br, self._Kr = Br, Kr
         self._key = key
         self.n_factorizations += 1
+
+    def _on_fixed_pattern(self, A: sp.csc_matrix) -> sp.csc_matrix:
+        """``A`` on the kept pattern of the block (the union of the patterns seen), so that a
+        changed block has the factorised pattern: a refactorisation is then numeric only (the
+        sparse products drop entries that cancel, so the assembled pattern depends on values)."""
+        fp = self._pattern
+        if fp is None or fp.pattern.shape != A.shape:
+            self._pattern = fp = FixedPattern(A)
+        try:
+            return fp.embed(A)
+        except ValueError:  # an entry outside the kept pattern (it had cancelled before)
+            ones = sp.csc_matrix((np.ones(A.nnz), A.indices.copy(), A.indptr.copy()), shape=A.shape)
+            self._pattern = fp = FixedPattern(fp.pattern + ones)
+            return fp.embed(A)
 
     def step(self, t: float, dt: float, well_pressure: float | None = None,
              rel_tol: float | None = None) -> StepReport:

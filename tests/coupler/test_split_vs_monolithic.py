@@ -191,3 +191,26 @@ def test_cholmod_block_solver_is_refused_without_scikit_sparse(make_mandel, monk
         make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic", block_solver="cholmod"))
     with pytest.raises(ValueError, match=r"coupling.block_solver = 'mumps'"):
         CouplingSettings(scheme="monolithic", block_solver="mumps")
+
+
+def test_cholmod_block_keeps_one_pattern_when_entries_cancel(make_mandel):
+    """The sparse products drop entries that cancel to zero, so the assembled block's pattern
+    depends on its values; on the kept pattern (the union of those seen) a changed block has the
+    factorised pattern and the same values."""
+    import scipy.sparse as sp
+
+    pytest.importorskip("sksparse.cholmod")
+    sim, *_ = make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic", block_solver="cholmod"))
+    c = sim.coupler
+    A = sp.csc_matrix(np.array([[4.0, 1.0, 0.0], [1.0, 3.0, 1.0], [0.0, 1.0, 2.0]]))
+    B = A.tolil()
+    B[0, 1] = B[1, 0] = 0.0  # cancelled: dropped from B's pattern
+    B[0, 2] = B[2, 0] = 0.5  # new: outside A's pattern
+    B = sp.csc_matrix(B)
+    B.eliminate_zeros()
+    a, b = c._on_fixed_pattern(A), c._on_fixed_pattern(B)
+    again = c._on_fixed_pattern(A)
+    assert b.nnz == again.nnz == 9  # the union: every entry of either
+    np.testing.assert_array_equal(b.indices, again.indices)
+    np.testing.assert_array_equal(b.toarray(), B.toarray())
+    np.testing.assert_array_equal(a.toarray(), A.toarray())
