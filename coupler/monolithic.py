@@ -68,6 +68,7 @@ class MonolithicCoupler:
         self._key: str | None = None
         self.n_factorizations = 0
         self._factor: Factorization | None = None  # block_solver = "cholmod"
+        self._factor_dt: float | None = None  # the Δt of its block (its scaling is kept while Δt is)
         self._pattern: FixedPattern | None = None  # its block's pattern, explicit zeros included
         if self.settings.block_solver == "cholmod" and _cholmod() is None:
             raise ImportError("coupling.block_solver = 'cholmod' needs scikit-sparse (pip install "
@@ -99,15 +100,17 @@ class MonolithicCoupler:
         self._ms, self._fs, self._S = ms, fs, S
         J = sp.bmat([[Kr, -Br[:, free]], [-Br[:, free].T, -S[free][:, free]]]).tocsc()
         ldl = self.settings.block_solver == "cholmod"
-        if not (ldl and self._factor is not None and self._factor.shape == J.shape):
+        if ldl and (self._factor is None or self._factor.shape != J.shape or self._factor_dt != dt):
+            self._factor = None  # a new Δt changes every row of the flow block: scale and factorise afresh
+            self._factor_dt = dt
+        if not (ldl and self._factor is not None):
             d = np.sqrt(np.maximum(np.abs(J.diagonal()), 1e-300))
             self._scale = 1.0 / d
         Ds = sp.diags(self._scale)
         A = (Ds @ J @ Ds).tocsc()
         if ldl:  # a low-rank update of the kept LDLᵀ when few rows changed, else a refactorisation
             A = self._on_fixed_pattern(A)
-            self._factor = (Factorization(A, backend="cholmod", ldl=True)
-                            if self._factor is None or self._factor.shape != A.shape
+            self._factor = (Factorization(A, backend="cholmod", ldl=True) if self._factor is None
                             else self._factor.refreshed(A, max_rank=BLOCK_UPDATE_ROWS))
         else:
             # symmetric ordering without pivoting: the scaled block is quasi-definite (K and S SPD),

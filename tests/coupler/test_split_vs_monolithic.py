@@ -214,3 +214,19 @@ def test_cholmod_block_keeps_one_pattern_when_entries_cancel(make_mandel):
     np.testing.assert_array_equal(b.indices, again.indices)
     np.testing.assert_array_equal(b.toarray(), B.toarray())
     np.testing.assert_array_equal(a.toarray(), A.toarray())
+
+
+def test_cholmod_block_rescales_and_refactorises_for_a_new_dt(make_mandel):
+    """A new Δt changes every row of the flow block: the LDLᵀ path scales and factorises afresh
+    (rather than updating a factor whose scaling was that of the old Δt), and still matches SuperLU."""
+    pytest.importorskip("sksparse.cholmod")
+    sims = []
+    for solver in ("superlu", "cholmod"):
+        sim, *_ = make_mandel(h=5.0, coupling=CouplingSettings(scheme="monolithic", block_solver=solver))
+        sim.run(times=[10.0, 20.0, 400.0])  # Δt = 10, 10, 380 s
+        sims.append(sim)
+    lu, ldl = sims
+    assert ldl.coupler._factor.n_updates == 0
+    assert ldl.coupler._factor_dt == pytest.approx(380.0)
+    for name in ("pressure", "displacement"):
+        assert _rel(ldl.field(name), lu.field(name)) < 1e-10, name
