@@ -42,7 +42,7 @@ from .settings import CouplingSettings, StepReport
 __all__ = ["MonolithicCoupler"]
 
 #: block_solver = "cholmod": a change of the block touching at most this many rows is a low-rank
-#: update of its LDLᵀ (the §6.2 contact updates change ~1e3 rows of a 3e5-row block per step)
+#: update of its LDLᵀ (set above what a §6.2 contact update changes in a step on 2e5 cells)
 BLOCK_UPDATE_ROWS = 4000
 
 
