@@ -500,8 +500,9 @@ nucleated area |ω \\ ω0| at the horizon (the damaged area less the initial fau
 p_c" is the CPU time at the end of the first accepted step past the located onset (the
 scene build included); "CPU" is the whole run. One run per setting (a topology run is
 minutes); the machine was loaded by the other engineers' jobs during these runs (1-minute
-load average 6–11 on the 2 cores for the Griffith rows, about 2 for the §6.1 and §6.2 rows of the
-rerun at 6ce19aa), which inflates wall times far more than CPU times.
+load average 6–11 on the 2 cores for the Griffith rows; the §6.1 and §6.2 rows of the rerun at
+6ce19aa ran beside one or two other benchmark processes, load not recorded), which inflates
+wall times far more than CPU times.
 """
 
 DOC_READING = """

@@ -66,6 +66,8 @@ class MonolithicCoupler:
         self.settings = settings or CouplingSettings(scheme="monolithic")
         self.reports: list[StepReport] = []
         self._key: str | None = None
+        #: block assemblies: each is a factorisation with SuperLU; with block_solver = "cholmod" an
+        #: update or a factorisation (``self._factor.n_updates``, ``.n_factorizations`` tell which)
         self.n_factorizations = 0
         self._factor: Factorization | None = None  # block_solver = "cholmod"
         self._factor_dt: float | None = None  # the Δt of its block (its scaling is kept while Δt is)

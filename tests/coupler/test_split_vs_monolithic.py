@@ -226,7 +226,9 @@ def test_cholmod_block_rescales_and_refactorises_for_a_new_dt(make_mandel):
         sim.run(times=[10.0, 20.0, 400.0])  # Δt = 10, 10, 380 s
         sims.append(sim)
     lu, ldl = sims
-    assert ldl.coupler._factor.n_updates == 0
     assert ldl.coupler._factor_dt == pytest.approx(380.0)
+    # scaled for the new Δt: the factorised block has unit diagonal magnitudes again (with the
+    # scaling of Δt = 10 s kept, the flow rows' diagonal would be off by the change of Δt·A)
+    np.testing.assert_allclose(np.abs(ldl.coupler._factor._A.diagonal()), 1.0, rtol=1e-12)
     for name in ("pressure", "displacement"):
         assert _rel(ldl.field(name), lu.field(name)) < 1e-10, name
