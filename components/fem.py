@@ -581,7 +581,8 @@ class Factorization:
         """True if :meth:`refreshed` can update this factorisation in place (CHOLMOD)."""
         return self._chol is not None
 
-    def refreshed(self, A: sp.spmatrix, *, max_rank: int = 600) -> Factorization:
+    def refreshed(self, A: sp.spmatrix, *, max_rank: int = 600,
+                  delta: sp.coo_matrix | None = None) -> Factorization:
         """A factorisation of ``A``: this one, updated in place, when ``A`` differs from the
         factorised matrix by a symmetric change touching ≤ ``max_rank`` rows and at most a tenth
         of them, and the backend can update (CHOLMOD); otherwise a fresh one (numeric
@@ -589,11 +590,18 @@ class Factorization:
 
         An updated factor solves to rounding (its first solve is residual-checked), not bit
         for bit like a fresh one; a change of a tenth of the rows or more is refactorised,
-        since the update would cost about as much."""
+        since the update would cost about as much.
+
+        ``delta`` is ``A`` minus the factorised matrix (COO, non-zero entries) when the caller
+        knows it: the data vectors are then not compared. It is required when ``A`` holds the
+        factorised matrix's data, changed in place."""
         A = sp.csc_matrix(A)
+        if delta is None and np.may_share_memory(A.data, self._A.data):
+            raise ValueError("Factorization.refreshed: the factorised matrix changed in place needs its delta")
         if A.shape != self.shape or not self.updatable:
             return Factorization(A, spd=self.spd, backend=self._backend_request, ldl=self.ldl)
-        delta = _change(self._A, A)
+        if delta is None:
+            delta = _change(self._A, A)
         if delta.nnz == 0:
             self._A = A
             return self
@@ -673,8 +681,10 @@ class Factorization:
         return np.asarray(self._solve(b)).reshape(np.shape(b))
 
 
-def refactor(old: Factorization | None, A: sp.spmatrix, *, spd: bool = True) -> Factorization:
-    """Factorisation of ``A``, updating ``old`` (the factorisation of the previous matrix) when it can.
+def refactor(old: Factorization | None, A: sp.spmatrix, *, spd: bool = True,
+             delta: sp.coo_matrix | None = None) -> Factorization:
+    """Factorisation of ``A``, updating ``old`` (the factorisation of the previous matrix) when it
+    can (``delta``: ``A`` minus that matrix, if known; see :meth:`Factorization.refreshed`).
 
     Examples
     --------
@@ -686,7 +696,7 @@ def refactor(old: Factorization | None, A: sp.spmatrix, *, spd: bool = True) -> 
     """
     if old is None or old.spd != spd:
         return Factorization(A, spd=spd)
-    return old.refreshed(A)
+    return old.refreshed(A, delta=delta)
 
 
 def matvec_add(A: sp.csr_matrix, x: NDArray[np.float64], out: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -30,7 +30,8 @@ min over w ≥ 0, is convex in e, so the open set is the solution of a convex pr
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -60,14 +61,14 @@ class NormalRelease:
 
     #: released cells
     cells: NDArray[np.intp]
-    #: (k × n_dofs) rows a_c: a_c·u = n·Ce·n of the cell (C of the rock, without ρ)
-    A: sp.csr_matrix
     #: C n⊗n per released cell, (k, 4): xx, yy, xy (tensor), zz
     cnn: Array
     #: r/(λ + 2μ) per released cell [1/Pa]
     factor: Array
     #: crack normals (k, 2)
     normals: Array
+    #: the cell strain operators (Dxx, Dyy, Dxy) on the full dofs, for :attr:`A`
+    strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix] = field(repr=False)
 
     @classmethod
     def of(cls, release: Array, angle: Array, *, lam: Array, mu: Array,
@@ -77,10 +78,16 @@ class NormalRelease:
         mu = np.broadcast_to(np.asarray(mu, dtype=float), release.shape)[cells]
         th = np.asarray(angle, dtype=float)[cells]
         cnn, m = normal_stiffness(th, lam, mu)
-        Dxx, Dyy, Dxy = (D[cells] for D in strain)
-        A = (sp.diags(cnn[:, 0]) @ Dxx + sp.diags(cnn[:, 1]) @ Dyy + sp.diags(2.0 * cnn[:, 2]) @ Dxy).tocsr()
-        return cls(cells=cells, A=A, cnn=cnn, factor=np.asarray(release, dtype=float)[cells] / m,
-                   normals=np.stack([np.cos(th), np.sin(th)], axis=1))
+        return cls(cells=cells, cnn=cnn, factor=np.asarray(release, dtype=float)[cells] / m,
+                   normals=np.stack([np.cos(th), np.sin(th)], axis=1), strain=strain)
+
+    @cached_property
+    def A(self) -> sp.csr_matrix:
+        """(k × n_dofs) rows a_c: a_c·u = n·Ce·n of the cell (C of the rock, without ρ); built on
+        first use (the prestress and the mean stress need only the per-cell arrays)."""
+        Dxx, Dyy, Dxy = (D[self.cells] for D in self.strain)
+        c = self.cnn
+        return (sp.diags(c[:, 0]) @ Dxx + sp.diags(c[:, 1]) @ Dyy + sp.diags(2.0 * c[:, 2]) @ Dxy).tocsr()
 
     @property
     def empty(self) -> bool:

@@ -417,6 +417,67 @@ class MechanicsSolver(ComponentBase):
             np.subtract.at(Kr.data, self._Kslots(R.row, R.col), R.data)
         return sp.csc_matrix((Kr.data, Kr.indices, Kr.indptr), shape=Kr.shape)
 
+    #: at most this fraction of the cells changed: the reduced stiffness is updated on their entries
+    #: only (:meth:`_changed_stiffness`); above it, assembled afresh
+    INCREMENTAL_CELLS = 0.05
+
+    def _stiffness_inputs(self) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+        return (self._inputs["stiffness_factor"], self._inputs["crack_release"], self._inputs["crack_angle"])
+
+    def _changed_stiffness(self) -> sp.coo_matrix | None:
+        """Update the kept reduced stiffness in place on the entries of the cells whose ρ, release
+        or crack angle changed since it was built, and return the change (new − old, non-zero
+        entries in the order of the data vector); None where it must be assembled afresh.
+
+        Bit for bit the matrix :meth:`_reduced_stiffness` assembles: an entry's base value is its
+        row of the cell-wise operator times ρ (the same sum as the whole mat-vec), and its release
+        part is the release stiffness of the open cells sharing a reduced dof with a changed cell,
+        which holds every cell that contributes to it, summed in the same order. A nucleation or a
+        contact toggle then costs O(changed cells), not a pass over the matrix (the assembly and
+        the data-vector diff were 24 ms of each §6.2 re-solve at 1e5 cells, docs/paper-reproduction.md)."""
+        K, built = getattr(self, "_Kred", None), getattr(self, "_Kred_inputs", None)
+        P = self._op_Kred.pattern
+        if K is None or built is None or np.any(self._inputs["undrained_stabilisation"] > 0) \
+                or not P.has_sorted_indices or K.shape != P.shape:
+            return None
+        rho, rel, ang = self._stiffness_inputs()
+        rho0, rel0, ang0 = built
+        opened = (rel > 0) | (rel0 > 0)
+        cells = np.flatnonzero((rho != rho0) | (rel != rel0) | ((ang != ang0) & opened))
+        if cells.size > self.INCREMENTAL_CELLS * self.n_cells:
+            return None
+        edofs = self._dof_map.element_dofs
+        d = self._reduce[edofs[:, cells]]
+        i, j = np.repeat(d, d.shape[0], axis=0), np.tile(d, (d.shape[0], 1))
+        keep = (i >= 0) & (j >= 0)
+        pos = np.unique(self._Kslots(i[keep], j[keep]))
+        vals = self._op_Kred.weights[pos] @ rho
+        open_cells = np.flatnonzero(rel > 0)
+        if open_cells.size and cells.size:
+            # open cells sharing a reduced dof with a changed cell (a rigid plate's dof is shared
+            # by every cell along it); unknowns eliminated (−1) share nothing
+            touched = np.zeros(self._T.shape[1] + 1, dtype=bool)
+            touched[d.ravel()] = True
+            touched[-1] = False
+            near = open_cells[touched[self._reduce[edofs[:, open_cells]]].any(axis=0)]
+            if near.size:
+                sub = np.zeros_like(rel)
+                sub[near] = rel[near]
+                near_release = NormalRelease.of(sub, ang, lam=self.material.lam, mu=self.material.mu,
+                                                strain=(self._Dxx, self._Dyy, self._Dxy))
+                R = near_release.stiffness(rho, self._areas, self._T).tocoo()
+                slots = self._Kslots(R.row, R.col)
+                k = np.minimum(np.searchsorted(pos, slots), max(pos.size - 1, 0))
+                hit = pos[k] == slots if pos.size else np.zeros(slots.size, dtype=bool)
+                np.subtract.at(vals, k[hit], R.data[hit])
+        dd = vals - K.data[pos]
+        nz = np.flatnonzero(dd)
+        at = pos[nz]
+        cols = np.searchsorted(K.indptr, at, side="right") - 1
+        delta = sp.coo_matrix((dd[nz], (K.indices[at], cols)), shape=K.shape)
+        K.data[pos] = vals
+        return delta
+
     def _base_reduced_stiffness(self) -> sp.csr_matrix:
         """TᵀKT of ρ alone as a fresh matrix (copies of a kept one while ρ does not change: the gap
         contact iterations change the release only)."""
@@ -504,10 +565,14 @@ class MechanicsSolver(ComponentBase):
     def _ensure_factor(self) -> None:
         if self._factor is None or self._dirty:
             with self.timer("assembly"):
-                self._Kred = self._reduced_stiffness()
+                delta = self._changed_stiffness() if self._factor is not None else None
+                if delta is None:
+                    self._Kred = self._reduced_stiffness()
+                self._Kred_inputs = tuple(a.copy() for a in self._stiffness_inputs())
                 self._K = None  # the full stiffness, assembled when asked for (:meth:`_full_stiffness`)
             with self.timer("factorization"):
-                self._factor = refactor(self._factor, self._Kred, spd=True)  # low-rank update if it can
+                # a low-rank update if it can (``delta``: the change of a matrix updated in place)
+                self._factor = refactor(self._factor, self._Kred, spd=True, delta=delta)
             self.n_factorizations += 1
             self._dirty = False
 

@@ -183,3 +183,63 @@ def test_state_restores_the_release_bit_for_bit(block):
     m.set_state(st)
     m.do_step(1.0, 1.0)
     assert np.array_equal(m.get("displacement"), u0)
+
+
+@pytest.mark.parametrize("plate", [False, True], ids=["dofs dropped", "rigid plate (merged dofs)"])
+def test_stiffness_updated_on_the_changed_cells_equals_a_fresh_assembly_bit_for_bit(plate):
+    """The re-solves of the nucleation and contact loops update the kept reduced stiffness on the
+    entries of the changed cells only (``_changed_stiffness``). That must be the matrix a fresh
+    assembly gives, to the last bit (a resumed run assembles afresh and must continue the
+    uninterrupted one bit for bit), and its returned change must be exactly new − old."""
+    from components.mechanics.params import Fixed, RigidPlate
+
+    d = rectangle(1.0, 1.0, 0.05)
+    top = RigidPlate(boundary="top", force=-1e6) if plate else Traction(boundary="top", traction=(0.0, -T))
+    m = MechanicsSolver(d, _material(d), MechanicsParams(boundary_conditions=(Fixed(boundary="bottom"),
+                                                                              Roller(boundary="left"), top)))
+    rng = np.random.default_rng(7)
+    nc = d.n_cells
+    rho, rel = np.where(rng.random(nc) < 0.1, 1e-5, 1.0), np.where(rng.random(nc) < 0.2, 0.99, 0.0)
+    ang = rng.random(nc) * np.pi
+    m.set("stiffness_factor", rho), m.set("crack_release", rel), m.set("crack_angle", ang)
+    m.setup(0.0)
+    m.do_step(0.0, 1.0)
+    n_updated = 0
+    for trial in range(6):
+        c = rng.choice(nc, 12, replace=False)
+        rho[c[:4]] = 1e-5                     # nucleation
+        rel[c[4:8]] = 0.99 - rel[c[4:8]]      # contact toggles, both ways
+        ang[c[8:]] += 0.3                     # new crack normals (of open and closed cells)
+        if trial == 5:
+            rel[:] = 0.0                      # every cell closes: the release part vanishes
+        old = m._Kred.data.copy()
+        m.set("stiffness_factor", rho), m.set("crack_release", rel), m.set("crack_angle", ang)
+        delta = m._changed_stiffness()
+        fresh = m._reduced_stiffness()
+        if delta is None:  # more than INCREMENTAL_CELLS of the cells changed (the last trial)
+            assert trial == 5
+            continue
+        n_updated += 1
+        assert np.array_equal(m._Kred.data, fresh.data)
+        assert np.array_equal(m._Kred.indices, fresh.indices)
+        assert np.array_equal(m._Kred.indptr, fresh.indptr)
+        change = (fresh - sp.csc_matrix((old, fresh.indices, fresh.indptr), shape=fresh.shape)).tocoo()
+        change.eliminate_zeros()
+        assert delta.nnz == change.nnz > 0
+        assert np.array_equal(delta.toarray(), change.toarray())
+        m._Kred_inputs = tuple(a.copy() for a in m._stiffness_inputs())  # as _ensure_factor records
+    assert n_updated == 5
+
+
+def test_a_factor_refreshed_with_its_own_matrix_changed_in_place_needs_the_delta():
+    """Updated in place, the factorised matrix cannot be compared with itself: without the change
+    given, the refresh would silently keep the old factor."""
+    from components.fem import Factorization
+
+    A = sp.csc_matrix(np.array([[4.0, 1.0], [1.0, 3.0]]))
+    f = Factorization(A, backend="superlu")
+    A.data[0] = 5.0
+    with pytest.raises(ValueError, match="changed in place needs its delta"):
+        f.refreshed(A)
+    g = f.refreshed(A, delta=sp.coo_matrix(([1.0], ([0], [0])), shape=(2, 2)))
+    np.testing.assert_allclose(g.solve(np.array([5.0, 4.0])), np.linalg.solve(A.toarray(), [5.0, 4.0]))
