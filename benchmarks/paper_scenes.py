@@ -193,6 +193,7 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         entry["slowest_step"] = int(np.argmax(step_walls)) + 1 if step_walls else 0
         entry.update({f"mechanics_{k}": v - counts0[k] for k, v in counts.items()})
         entry["mechanics_backend"] = getattr(sim.mechanics._factor, "backend", "none")
+        entry["block_solver"] = getattr(sim.coupler, "block_solver", "none")  # the monolithic block's
         entry["settings"] = {"unilateral": ctl.settings.unilateral,
                              "prestress_follows_damage": ctl.settings.prestress_follows_damage,
                              "kappa_J_m3": ctl.kappa, "nucleation_area_m2": ctl.settings.nucleation_area}
@@ -217,7 +218,7 @@ def cost_table(results: dict) -> str:
     """The cost table of docs/paper-reproduction.md from the results JSON."""
     head = ("| scene | steps done of N | simulated time | events | refinements | cells at the end "
             "| wall time | CPU time | budget | slowest step (wall) | mechanics factorisations / low-rank updates "
-            "| backend | cells added per m of new band |\n"
+            "| backend (mechanics / block) | cells added per m of new band |\n"
             "|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows = [head]
     for name in PAPER:
@@ -231,7 +232,7 @@ def cost_table(results: dict) -> str:
             f"| {e.get('budget_s', 600):.0f} s {e.get('budget_clock', 'wall')} "
             f"| {e['max_step_wall_s']:.0f} s (step {e.get('slowest_step', '?')}) "
             f"| {e.get('mechanics_factorizations', '?')} / {e.get('mechanics_updates', '?')} "
-            f"| {e.get('mechanics_backend', '?')} | {_per_m(e)} |")
+            f"| {e.get('mechanics_backend', '?')} / {e.get('block_solver', 'superlu')} | {_per_m(e)} |")
     return "\n".join(rows)
 
 

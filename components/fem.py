@@ -435,13 +435,17 @@ def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
     k = int(np.count_nonzero(keep))
     small = sp.csr_matrix((d.data[keep], (inv[:k], inv[k:])), shape=(u.size, u.size))
     _, label = connected_components(small, directed=False)
+    # a nucleation touches tens to hundreds of rows: its blocks are then taken by index from one
+    # dense matrix, without sparse slicing per block (the same entries)
+    dense = small.toarray() if u.size <= 800 else None
     pos_order = None if order is None else np.asarray(order)[u]
     parts: dict[int, list[sp.csc_matrix]] = {1: [], -1: []}
     for c in range(label.max(initial=-1) + 1):
         idx = np.flatnonzero(label == c)
         if pos_order is not None:
             idx = idx[np.argsort(pos_order[idx], kind="stable")]
-        block, rows = small[idx][:, idx].toarray(), u[idx]
+        block = dense[np.ix_(idx, idx)] if dense is not None else small[idx][:, idx].toarray()
+        rows = u[idx]
         one = _definite_split(block, rows, n, rank_tol=rank_tol)
         if one is not None:
             parts[one[1]].append(one[0])

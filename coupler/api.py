@@ -105,6 +105,16 @@ class Simulation:
         self.reports.append(r)
         return r
 
+    def discard_factorizations(self) -> None:
+        """Drop the factorisations that low-rank updates have changed (the monolithic block, the
+        mechanics), so that the next step factorises afresh, as a run resumed from this state does:
+        an updated factor equals a fresh one to rounding only. Components that keep none (FMUs)
+        are left alone."""
+        for part in (self.coupler, self.mechanics):
+            discard = getattr(part, "discard_factorizations", None)
+            if discard is not None:
+                discard()
+
     def run(self, *, dt: float | None = None, n_steps: int | None = None,
             times: Sequence[float] | None = None,
             on_step: Callable[[Simulation, StepReport], None] | None = None) -> list[StepReport]:

@@ -13,14 +13,16 @@ It needs the assembled operators, so it runs on the in-process solvers only; a b
 factorisation is kept while the coefficients and Δt do not change. The matrix is scaled
 symmetrically (unit diagonal magnitudes) and factorised by SuperLU with a symmetric ordering
 and no pivoting, which performance.md §4 found essential for accuracy and speed on this
-saddle-point system. With ``block_solver = "cholmod"`` the scaled block, quasi-definite (K and
+saddle-point system. With ``block_solver = "cholmod"`` (or the default ``"auto"`` when
+scikit-sparse is installed) the scaled block, quasi-definite (K and
 the flow block SPD), is factorised by CHOLMOD's simplicial LDLᵀ, which such a matrix has for every
 symmetric ordering, and a change of few rows (a contact toggle, a few damaged cells) is a
 low-rank update of that factor (:meth:`components.fem.Factorization.refreshed`, residual-checked)
 instead of a refactorisation. The scaling is then kept from the first factorisation and the
 block is embedded in a kept pattern, so that a local change of the block stays a local change of
 the scaled matrix and a refactorisation is numeric only. An updated factor solves to
-rounding, not bit for bit like a fresh one.
+rounding, not bit for bit like a fresh one: checkpoints discard it
+(:meth:`MonolithicCoupler.discard_factorizations`), so a resumed run continues bit for bit.
 """
 
 from __future__ import annotations
@@ -74,7 +76,22 @@ class MonolithicCoupler:
         self._pattern: FixedPattern | None = None  # its block's pattern, explicit zeros included
         if self.settings.block_solver == "cholmod" and _cholmod() is None:
             raise ImportError("coupling.block_solver = 'cholmod' needs scikit-sparse (pip install "
-                              "'tdfrac[cholmod]'); allowed without it: 'superlu'")
+                              "'tdfrac[cholmod]'); allowed without it: 'superlu', 'auto'")
+
+    @property
+    def block_solver(self) -> str:
+        """The block factorisation in use: the setting, with "auto" resolved."""
+        b = self.settings.block_solver
+        return b if b != "auto" else "cholmod" if _cholmod() is not None else "superlu"
+
+    def discard_factorizations(self) -> None:
+        """Forget the block, its scaling, kept pattern and factor: the next step assembles and
+        factorises afresh, as a run resumed from a checkpoint here does (an updated factor solves
+        to rounding only, so a resumed run is bit for bit the uninterrupted one only from a fresh
+        factor on both sides; :mod:`coupler.run` calls this at every checkpoint)."""
+        self._key = None
+        self._factor = self._factor_dt = self._pattern = None
+        self._lu = None
 
     def initialize(self, start_time: float = 0.0) -> None:
         p0 = self.flow.get("initial_pressure")
@@ -101,7 +118,7 @@ class MonolithicCoupler:
         self._free, self._D = free, fs.dirichlet
         self._ms, self._fs, self._S = ms, fs, S
         J = sp.bmat([[Kr, -Br[:, free]], [-Br[:, free].T, -S[free][:, free]]]).tocsc()
-        ldl = self.settings.block_solver == "cholmod"
+        ldl = self.block_solver == "cholmod"
         if ldl and (self._factor is None or self._factor.shape != J.shape or self._factor_dt != dt):
             self._factor = None  # a new Δt changes every row of the flow block: scale and factorise afresh
             self._factor_dt = dt
@@ -159,7 +176,7 @@ class MonolithicCoupler:
         rhs_p_full = ms.B.T @ (ms.u_D - un) - (fs.M_S + fs.A_beta) @ pn
         rhs_p = rhs_p_full[free] + self._S[free][:, D] @ pD
         rhs = np.concatenate([rhs_u, rhs_p]) * self._scale
-        solver = self._factor if self.settings.block_solver == "cholmod" else self._lu
+        solver = self._factor if self.block_solver == "cholmod" else self._lu
         sol = solver.solve(rhs) * self._scale
         p = np.empty(f.n_nodes)
         p[free], p[D] = sol[nr:], pD

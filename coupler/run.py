@@ -420,6 +420,8 @@ class _Runner:
             "topology": self.controller.get_state() if self.controller is not None else None,
             "adaptive": self.stepper.get_state() if self.stepper is not None else None,
         })
+        # a run resumed from here factorises afresh: so does this one, to stay bit for bit the same
+        self.sim.discard_factorizations()
 
     def _topology_summary(self) -> dict[str, Any]:
         c = self.controller

@@ -936,9 +936,9 @@ class Coupling:
     divergence_factor: float = param(Number(gt=1), _CS.divergence_factor)
     iterate: str = param(Choice(("stacked", "pressure")), _CS.iterate,
                          "fixed-point iterate the acceleration works on: p and σ̄ stacked, or p alone")
-    block_solver: str = param(Choice(("superlu", "cholmod")), _CS.block_solver,
-                              "monolithic block factorisation: SuperLU LU, or CHOLMOD LDLᵀ with low-rank "
-                              "updates (needs scikit-sparse)")
+    block_solver: str = param(Choice(("auto", "superlu", "cholmod")), _CS.block_solver,
+                              "monolithic block factorisation: SuperLU LU, CHOLMOD LDLᵀ with low-rank "
+                              "updates (needs scikit-sparse), or auto (CHOLMOD when installed)")
 
     def settings(self) -> CouplingSettings:
         return CouplingSettings(**{k: getattr(self, k) for k in _specs(Coupling)})

@@ -43,15 +43,16 @@ class CouplingSettings:
     #: between passes, so it takes more iterations — Mandel +9 %, damaged band +20-50 %)
     iterate: Literal["pressure", "stacked"] = "stacked"
     #: factorisation of the monolithic block: "superlu" (LU with a symmetric ordering, refactorised
-    #: whenever the block changes) or "cholmod" (CHOLMOD's LDLᵀ of the quasi-definite block, updated
-    #: by low rank when few rows change, e.g. a contact toggle; needs scikit-sparse)
-    block_solver: Literal["superlu", "cholmod"] = "superlu"
+    #: whenever the block changes), "cholmod" (CHOLMOD's LDLᵀ of the quasi-definite block, updated
+    #: by low rank when few rows change, e.g. a contact toggle; needs scikit-sparse) or "auto"
+    #: (CHOLMOD when scikit-sparse is importable, else SuperLU; as the mechanics' factorisation)
+    block_solver: Literal["auto", "superlu", "cholmod"] = "auto"
 
     def __post_init__(self) -> None:
         if self.scheme not in SCHEMES:
             raise ValueError(f"coupling.scheme = {self.scheme!r}: allowed {', '.join(SCHEMES)}")
-        if self.block_solver not in ("superlu", "cholmod"):
-            raise ValueError(f"coupling.block_solver = {self.block_solver!r}: allowed 'superlu', 'cholmod'")
+        if self.block_solver not in ("auto", "superlu", "cholmod"):
+            raise ValueError(f"coupling.block_solver = {self.block_solver!r}: allowed 'auto', 'superlu', 'cholmod'")
         for k in ("rel_tol", "abs_tol_pressure", "abs_tol_stress"):
             v = getattr(self, k)
             if not (math.isfinite(v) and v >= 0):

@@ -57,7 +57,7 @@ from ..mesh import Domain
 from ..timing import PhaseTimer
 from . import forms
 from .params import Fixed, MechanicsParams, RigidPlate, Roller, Traction
-from .release import NormalRelease
+from .release import NormalRelease, normal_stiffness
 
 __all__ = ["MechanicsSolver", "MechanicsSystem"]
 
@@ -576,8 +576,19 @@ class MechanicsSolver(ComponentBase):
             self.n_factorizations += 1
             self._dirty = False
 
+    def discard_factorizations(self) -> None:
+        """Forget the factor and the kept stiffness: the next solve assembles and factorises afresh
+        (an updated factor solves to rounding only; see :meth:`coupler.api.Simulation.discard_factorizations`)."""
+        self._factor = None
+        self._Kred = self._Kred_inputs = None
+        self._rhs_key = self._rhs_prestress = None  # the load vector too (it is updated by differences)
+
+    _PRESTRESS_INPUTS = ("stiffness_factor", "prestress_factor", "crack_release", "crack_angle")
+
     def _rhs_parts(self) -> None:
-        """Reduced load vector and Biot operator, rebuilt only when their inputs change."""
+        """Reduced load vector and Biot operator, rebuilt only when their inputs change; a change of
+        the prestress in few cells (a nucleation, contact toggles) updates the load vector by the
+        difference of those cells' terms (:meth:`_updated_load`)."""
         key = (self.n_factorizations, *self._versions(
             "biot_alpha", "stiffness_factor", "undrained_stabilisation", "volumetric_strain_iterate",
             "prestress_factor", "crack_release", "crack_angle"))
@@ -586,11 +597,60 @@ class MechanicsSolver(ComponentBase):
             if alpha_key != getattr(self, "_TtB_key", None):  # TᵀB: one mat-vec of α per change
                 self._TtB = self._op_TtB.matrix(self._inputs["biot_alpha"])
                 self._TtB_key = alpha_key
-            f = self._external_load()
-            if np.any(self._u_D != 0.0):
-                f = f - self._full_stiffness() @ self._u_D
-            self._rhs0 = self._Tt @ f + self._plate_rhs()
+            if not self._updated_load():
+                f = self._external_load()
+                if np.any(self._u_D != 0.0):
+                    f = f - self._full_stiffness() @ self._u_D
+                self._rhs0 = self._Tt @ f + self._plate_rhs()
+                simple = not (np.any(self._u_D != 0.0) or np.any(self._inputs["undrained_stabilisation"] > 0))
+                kept = tuple(self._inputs[k].copy() for k in self._PRESTRESS_INPUTS)
+                self._rhs_prestress = (self._prestress(), kept) if simple else None
             self._rhs_key = key
+
+    def _updated_load(self) -> bool:
+        """Update the reduced load vector by −Tᵀ Σ_c |T_c| Δs_c : ∇ˢη over the cells c whose prestress
+        inputs changed; False where it must be assembled afresh (no kept load, the undrained term,
+        a prescribed displacement, or more than :attr:`INCREMENTAL_CELLS` of the cells changed).
+
+        Equal to the fresh load to rounding, not bit for bit (the sums run in another order):
+        :meth:`discard_factorizations` drops it with the factor at a checkpoint."""
+        kept = getattr(self, "_rhs_prestress", None)
+        if kept is None or np.any(self._inputs["undrained_stabilisation"] > 0) or np.any(self._u_D != 0.0):
+            return False
+        s_old, inputs_old = kept
+        changed = np.zeros(self.n_cells, dtype=bool)
+        for k, old in zip(self._PRESTRESS_INPUTS, inputs_old, strict=True):
+            changed |= self._inputs[k] != old
+        cells = np.flatnonzero(changed)
+        if cells.size > self.INCREMENTAL_CELLS * self.n_cells:
+            return False
+        if cells.size:
+            s_new = self._prestress_of(cells)
+            ds = (s_new - s_old[cells]) * self._areas[cells, None]
+            df = -(self._Dxx[cells].T @ ds[:, 0] + self._Dyy[cells].T @ ds[:, 1] + 2 * (self._Dxy[cells].T @ ds[:, 2]))
+            self._rhs0 = self._rhs0 + self._Tt @ df
+            s_old[cells] = s_new
+        self._rhs_prestress = (s_old, tuple(self._inputs[k].copy() for k in self._PRESTRESS_INPUTS))
+        return True
+
+    def _prestress_of(self, cells: NDArray[np.intp]) -> NDArray[np.float64]:
+        """:meth:`_prestress` of the given cells only (the same per-cell arithmetic)."""
+        zeta = self._inputs["prestress_factor"][cells]
+        if self.params.prestress_follows_damage is True:
+            zeta = zeta * self._inputs["stiffness_factor"][cells]
+        s = self._s0[cells] * zeta[:, None]
+        rel = self._inputs["crack_release"][cells]
+        o = np.flatnonzero(rel > 0.0)
+        if o.size:
+            lam = np.broadcast_to(np.asarray(self.material.lam, dtype=float), (self.n_cells,))[cells[o]]
+            mu = np.broadcast_to(np.asarray(self.material.mu, dtype=float), (self.n_cells,))[cells[o]]
+            th = self._inputs["crack_angle"][cells[o]]
+            cnn, m = normal_stiffness(th, lam, mu)
+            nx, ny = np.cos(th), np.sin(th)
+            so = s[o]
+            normal = nx ** 2 * so[:, 0] + ny ** 2 * so[:, 1] + 2 * nx * ny * so[:, 2]
+            s[o] -= ((rel[o] / m) * normal)[:, None] * cnn
+        return s
 
     def _solve(self) -> None:
         self._ensure_factor()

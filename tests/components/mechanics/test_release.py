@@ -243,3 +243,48 @@ def test_a_factor_refreshed_with_its_own_matrix_changed_in_place_needs_the_delta
         f.refreshed(A)
     g = f.refreshed(A, delta=sp.coo_matrix(([1.0], ([0], [0])), shape=(2, 2)))
     np.testing.assert_allclose(g.solve(np.array([5.0, 4.0])), np.linalg.solve(A.toarray(), [5.0, 4.0]))
+
+
+@pytest.mark.parametrize("follows", [False, True], ids=["prestress carried", "prestress follows damage"])
+def test_load_updated_on_the_changed_cells_matches_a_fresh_assembly(follows):
+    """A nucleation or contact toggle changes the prestress term of a few cells; the reduced load
+    vector is then updated by their difference (``_updated_load``), not assembled over all cells.
+    It must equal the fresh load to rounding (the sums run in another order: 1e-12 of its largest
+    entry is 1e4 × the double epsilon), be used at all (the test would pass vacuously on the full
+    path), and after ``discard_factorizations`` (a checkpoint) the next load is the fresh one bit
+    for bit."""
+    from components.mechanics.params import Fixed
+
+    d = rectangle(1.0, 1.0, 0.05)
+    params = MechanicsParams(boundary_conditions=(Fixed(boundary="bottom"), Roller(boundary="left"),
+                                                  Traction(boundary="top", traction=(0.0, -T))),
+                             insitu_stress=(-2e6, -3e6, 0.4e6, -2.5e6), prestress_follows_damage=follows)
+    m = MechanicsSolver(d, _material(d), params)
+    rng = np.random.default_rng(11)
+    nc = d.n_cells
+    rho, rel, ang = np.ones(nc), np.where(rng.random(nc) < 0.2, 0.99, 0.0), rng.random(nc) * np.pi
+    zeta = np.ones(nc)
+    for k, v in (("stiffness_factor", rho), ("crack_release", rel), ("crack_angle", ang)):
+        m.set(k, v)
+    m.setup(0.0)
+    m.do_step(0.0, 1.0)
+    calls = []
+    original = m._updated_load
+    m._updated_load = lambda: calls.append(original()) or calls[-1]
+    for _ in range(5):
+        c = rng.choice(nc, 12, replace=False)
+        rho[c[:3]] = 1e-5
+        zeta[c[3:5]] = 0.0
+        rel[c[5:9]] = 0.99 - rel[c[5:9]]
+        ang[c[9:]] += 0.3
+        for k, v in (("stiffness_factor", rho), ("prestress_factor", zeta), ("crack_release", rel),
+                     ("crack_angle", ang)):
+            m.set(k, v)
+        m.do_step(0.0, 1.0)
+        fresh = m._Tt @ m._external_load() + m._plate_rhs()
+        assert np.abs(m._rhs0 - fresh).max() <= 1e-12 * np.abs(fresh).max()
+    assert calls == [True] * 5
+    m.discard_factorizations()
+    m.do_step(0.0, 1.0)
+    assert calls[-1] is False
+    assert np.array_equal(m._rhs0, m._Tt @ m._external_load() + m._plate_rhs())
