@@ -307,10 +307,21 @@ def _pivot_free_ldl(block: NDArray[np.float64], rows: NDArray[np.int64], n: int,
     indefinite (None). A zero pivot with a non-zero column (breakdown) and, when ``signed``,
     growth of a column far above the block's scale give None.
     """
+    out = _ldl_columns(block, signed=signed, rank_tol=rank_tol, growth=growth)
+    if out is None:
+        return None
+    cols, signs = out
+    c = sp.csc_matrix(cols)
+    return sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, cols.shape[1])), signs
+
+
+def _ldl_columns(block: NDArray[np.float64], *, signed: bool, rank_tol: float,
+                 growth: float = 1e4) -> tuple[NDArray[np.float64], NDArray[np.float64]] | None:
+    """The dense columns and pivot signs of :func:`_pivot_free_ldl` (zero pivots dropped), or None."""
     work = 0.5 * (block + block.T)
     scale = float(np.abs(np.diag(work)).max(initial=0.0)) if not signed else float(np.abs(work).max(initial=0.0))
     tol = rank_tol * scale
-    m = rows.size
+    m = block.shape[0]
     cols = np.zeros((m, m))
     signs = np.zeros(m)
     for j in range(m):
@@ -328,8 +339,7 @@ def _pivot_free_ldl(block: NDArray[np.float64], rows: NDArray[np.int64], n: int,
         signs[j] = np.sign(dj)
         work[j:, j:] -= signs[j] * np.outer(col, col)
     keep = np.flatnonzero(signs != 0.0)
-    c = sp.csc_matrix(cols[:, keep])
-    return sp.csc_matrix((c.data, rows[c.indices], c.indptr), shape=(n, keep.size)), signs[keep]
+    return cols[:, keep], signs[keep]
 
 
 def _touched_block(delta: sp.spmatrix,
@@ -439,25 +449,39 @@ def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
     # dense matrix, without sparse slicing per block (the same entries)
     dense = small.toarray() if u.size <= 800 else None
     pos_order = None if order is None else np.asarray(order)[u]
-    parts: dict[int, list[sp.csc_matrix]] = {1: [], -1: []}
+    # dense columns per block and sign, stacked into one sparse matrix per sign at the end (the
+    # matrices sp.hstack of each block's sparse columns gives, without a small matrix per block)
+    parts: dict[int, list[tuple[NDArray[np.int64], NDArray[np.float64]]]] = {1: [], -1: []}
     for c in range(label.max(initial=-1) + 1):
         idx = np.flatnonzero(label == c)
         if pos_order is not None:
             idx = idx[np.argsort(pos_order[idx], kind="stable")]
         block = dense[np.ix_(idx, idx)] if dense is not None else small[idx][:, idx].toarray()
         rows = u[idx]
-        one = _definite_split(block, rows, n, rank_tol=rank_tol)
+        sign = -1 if np.diag(block).sum() < 0 else 1  # as _definite_split
+        one = _ldl_columns(sign * block, signed=False, rank_tol=rank_tol)
         if one is not None:
-            parts[one[1]].append(one[0])
+            parts[sign].append((rows, one[0]))
             continue
-        two = _signed_split(block, rows, n, rank_tol=rank_tol)  # cells switching both ways
+        two = _ldl_columns(block, signed=True, rank_tol=rank_tol)  # cells switching both ways
         if two is None:
             return None
-        parts[1].append(two[0])
-        parts[-1].append(two[1])
+        cols, signs = two
+        parts[1].append((rows, cols[:, signs > 0]))
+        parts[-1].append((rows, cols[:, signs < 0]))
 
-    def stack(cols: list[sp.csc_matrix]) -> sp.csc_matrix:
-        return sp.hstack(cols, format="csc") if cols else sp.csc_matrix((n, 0))
+    def stack(blocks: list[tuple[NDArray[np.int64], NDArray[np.float64]]]) -> sp.csc_matrix:
+        data, indices, counts = [], [], []
+        for rows, cols in blocks:
+            j, i = np.nonzero(cols.T)  # by column, rows ascending within it (as csc of the dense block)
+            data.append(cols[i, j])
+            indices.append(rows[i])
+            counts.append(np.bincount(j, minlength=cols.shape[1]))
+        if not counts:
+            return sp.csc_matrix((n, 0))
+        k = np.concatenate(counts)
+        indptr = np.concatenate([[0], np.cumsum(k)])
+        return sp.csc_matrix((np.concatenate(data), np.concatenate(indices), indptr), shape=(n, k.size))
 
     return stack(parts[1]), stack(parts[-1])
 
