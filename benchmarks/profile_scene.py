@@ -18,6 +18,8 @@ last step; ``--load-state FILE`` continues from such a file for ``--steps`` more
 profiled. Factorisations are not picklable: the file holds their matrices, and loading
 factorises them afresh (a fresh factor where the saved run had an updated one, equal to
 rounding), so a continued run is a cost proxy, not a bit-for-bit continuation.
+``--update-rows N`` refactorises factor changes of more than N rows instead of updating them
+(``components.fem.UPDATE_MAX_ROWS``, for the whole run).
 ``--max-nucleations`` lowers the cap of nucleations per step (``topology.max_inner_iterations``)
 for the profiled steps: a late step of the §6.1 scenes takes 100 nucleations and minutes, and its
 first few nucleations are the same path at the same mesh size.
@@ -352,6 +354,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a topology.refinement setting for the profiled steps (SI value), repeatable")
     ap.add_argument("--topology", action="append", default=[], metavar="KEY=VALUE",
                     help="a TopologySettings field for the profiled steps (e.g. per_front=false), repeatable")
+    ap.add_argument("--update-rows", type=int, default=None, metavar="N",
+                    help="factor changes touching more rows are refactorised (components.fem.UPDATE_MAX_ROWS)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="scene override (as tdfrac run --set), for a run from the start")
     ap.add_argument("--compare-traces", type=Path, nargs=2, default=None, metavar=("A", "B"),
@@ -378,6 +382,12 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--steps {a.steps!r} / --from-step {a.from_step!r}: need 0 <= from-step < steps")
     if a.max_nucleations is not None and a.max_nucleations < 1:
         ap.error(f"--max-nucleations {a.max_nucleations!r}: need >= 1")
+    if a.update_rows is not None:
+        if a.update_rows < 0:
+            ap.error(f"--update-rows {a.update_rows!r}: need >= 0")
+        import components.fem
+
+        components.fem.UPDATE_MAX_ROWS = a.update_rows  # the whole run (set before any factor exists)
     if a.load_state is not None:
         scene, ctl = load_state(a.load_state)
     else:

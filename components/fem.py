@@ -259,6 +259,11 @@ def cellwise_vector_operator(form: LinearForm, basis: Basis, **kwargs) -> sp.csr
 #: refined and, if that does not help, refactorised: 100× what a fresh factorisation reaches on
 #: the damaged elasticity matrices (≈ 1e-11 with ρ0 = 1e-5), so only a degraded update triggers it
 UPDATE_RESIDUAL_TOL: float = 1e-9
+#: a change touching more rows than this (or a tenth of the matrix) is refactorised, not updated.
+#: The §6.2 contact update after a quiet step changes about 1200 rows of the mechanics on 2.1e5
+#: dofs: with 600 (the limit before) each was a refactorisation, and §6.2 case 2's quiet steps
+#: 73-75 took 12.2-12.4 s of CPU against 9.5-9.6 s with 2000 (docs/paper-reproduction.md)
+UPDATE_MAX_ROWS: int = 2000
 #: eigenvalues of the changed block below this fraction of the largest are rounding noise of
 #: the exactly rank-deficient element stiffnesses (rigid modes), not part of the change
 _RANK_TOL: float = 1e-13
@@ -609,10 +614,11 @@ class Factorization:
         """True if :meth:`refreshed` can update this factorisation in place (CHOLMOD)."""
         return self._chol is not None
 
-    def refreshed(self, A: sp.spmatrix, *, max_rank: int = 600,
+    def refreshed(self, A: sp.spmatrix, *, max_rank: int | None = None,
                   delta: sp.coo_matrix | None = None) -> Factorization:
         """A factorisation of ``A``: this one, updated in place, when ``A`` differs from the
-        factorised matrix by a symmetric change touching ≤ ``max_rank`` rows and at most a tenth
+        factorised matrix by a symmetric change touching ≤ ``max_rank`` rows (default
+        :data:`UPDATE_MAX_ROWS`, read at the call) and at most a tenth
         of them, and the backend can update (CHOLMOD); otherwise a fresh one (numeric
         refactorisation when the pattern is the same).
 
@@ -633,7 +639,8 @@ class Factorization:
         if delta.nnz == 0:
             self._A = A
             return self
-        if np.unique(delta.row).size > min(max_rank, self.shape[0] // 10):  # rank ≤ rows touched
+        limit = UPDATE_MAX_ROWS if max_rank is None else max_rank
+        if np.unique(delta.row).size > min(limit, self.shape[0] // 10):  # rank ≤ rows touched
             _COUNTS["refactor_large_change"] += 1
             return self._refactorised(A)
         if self._order is None:  # pragma: no cover - optional dependency
