@@ -260,9 +260,9 @@ def cellwise_vector_operator(form: LinearForm, basis: Basis, **kwargs) -> sp.csr
 #: the damaged elasticity matrices (≈ 1e-11 with ρ0 = 1e-5), so only a degraded update triggers it
 UPDATE_RESIDUAL_TOL: float = 1e-9
 #: a change touching more rows than this (or a tenth of the matrix) is refactorised, not updated.
-#: The §6.2 contact update after a quiet step changes about 1200 rows of the mechanics on 2.1e5
-#: dofs: with 600 (the limit before) each was a refactorisation, and §6.2 case 2's quiet steps
-#: 73-75 took 12.2-12.4 s of CPU against 9.5-9.6 s with 2000 (docs/paper-reproduction.md)
+#: The §6.2 contact update after a quiet step changes more rows of the mechanics than 600 (the
+#: limit before), so each was a refactorisation, and §6.2 case 2's quiet steps 73-75 took
+#: 12.2-12.4 s of CPU against 9.5-9.6 s with 2000 (docs/paper-reproduction.md)
 UPDATE_MAX_ROWS: int = 2000
 #: eigenvalues of the changed block below this fraction of the largest are rounding noise of
 #: the exactly rank-deficient element stiffnesses (rigid modes), not part of the change
