@@ -54,8 +54,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"[{x0}, {x1}] × [{y0}, {y1}] m: no intact cell")
             continue
         print(f"[{x0}, {x1}] × [{y0}, {y1}] m: {int(m.sum())} intact cells; pore pressure median "
-              f"{np.median(p[m]) / 1e6:.2f} MPa, max {p[m].max() / 1e6:.2f} MPa; gate max {gate[m].max() / 1e6:.2f} MPa, "
-              f"> 0 in {np.mean(gate[m] > 0):.1%}; D_T F min {td[m].min():.3g} J/m³, < 0 in {np.mean(td[m] < 0):.2%}")
+              f"{np.median(p[m]) / 1e6:.2f} MPa, max {p[m].max() / 1e6:.2f} MPa; "
+              f"gate max {gate[m].max() / 1e6:.2f} MPa, > 0 in {np.mean(gate[m] > 0):.1%}; "
+              f"D_T F min {td[m].min():.3g} J/m³, < 0 in {np.mean(td[m] < 0):.2%}")
     return 0
 
 
