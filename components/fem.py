@@ -384,9 +384,14 @@ def definite_low_rank(delta: sp.spmatrix, order: NDArray[np.int64] | None = None
     return _definite_split(block, rows, n, rank_tol=rank_tol)
 
 
+def _trace_sign(block: NDArray[np.float64]) -> int:
+    """The sign a semidefinite block has: −1 if its trace is negative, else 1."""
+    return -1 if np.diag(block).sum() < 0 else 1
+
+
 def _definite_split(block, rows, n, *, rank_tol) -> tuple[sp.csc_matrix, int] | None:
     """(C, sign) of a semidefinite dense block (sign from its trace), or None."""
-    sign = -1 if np.diag(block).sum() < 0 else 1
+    sign = _trace_sign(block)
     out = _pivot_free_ldl(sign * block, rows, n, signed=False, rank_tol=rank_tol)
     return None if out is None else (out[0], sign)
 
@@ -463,7 +468,7 @@ def definite_blocks(delta: sp.spmatrix, order: NDArray[np.int64] | None = None, 
             idx = idx[np.argsort(pos_order[idx], kind="stable")]
         block = dense[np.ix_(idx, idx)] if dense is not None else small[idx][:, idx].toarray()
         rows = u[idx]
-        sign = -1 if np.diag(block).sum() < 0 else 1  # as _definite_split
+        sign = _trace_sign(block)
         one = _ldl_columns(sign * block, signed=False, rank_tol=rank_tol)
         if one is not None:
             parts[sign].append((rows, one[0]))

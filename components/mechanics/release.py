@@ -67,12 +67,13 @@ class NormalRelease:
     factor: Array
     #: crack normals (k, 2)
     normals: Array
-    #: the cell strain operators (Dxx, Dyy, Dxy) on the full dofs, for :attr:`A`
-    strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix] = field(repr=False)
+    #: the cell strain operators (Dxx, Dyy, Dxy) on the full dofs, for :attr:`A` (None: the
+    #: per-cell arrays only, e.g. of a subset of the cells)
+    strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix] | None = field(default=None, repr=False)
 
     @classmethod
     def of(cls, release: Array, angle: Array, *, lam: Array, mu: Array,
-           strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]) -> NormalRelease:
+           strain: tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix] | None = None) -> NormalRelease:
         cells = np.flatnonzero(np.asarray(release) > 0.0)
         lam = np.broadcast_to(np.asarray(lam, dtype=float), release.shape)[cells]
         mu = np.broadcast_to(np.asarray(mu, dtype=float), release.shape)[cells]
@@ -85,6 +86,8 @@ class NormalRelease:
     def A(self) -> sp.csr_matrix:
         """(k × n_dofs) rows a_c: a_c·u = n·Ce·n of the cell (C of the rock, without ρ); built on
         first use (the prestress and the mean stress need only the per-cell arrays)."""
+        if self.strain is None:
+            raise ValueError("NormalRelease.A: built without the strain operators")
         Dxx, Dyy, Dxy = (D[self.cells] for D in self.strain)
         c = self.cnn
         return (sp.diags(c[:, 0]) @ Dxx + sp.diags(c[:, 1]) @ Dyy + sp.diags(2.0 * c[:, 2]) @ Dxy).tocsr()

@@ -57,7 +57,7 @@ from ..mesh import Domain
 from ..timing import PhaseTimer
 from . import forms
 from .params import Fixed, MechanicsParams, RigidPlate, Roller, Traction
-from .release import NormalRelease, normal_stiffness
+from .release import NormalRelease
 
 __all__ = ["MechanicsSolver", "MechanicsSystem"]
 
@@ -519,12 +519,13 @@ class MechanicsSolver(ComponentBase):
     def _coupling(self) -> sp.csr_matrix:
         return self._op_B.matrix(self._inputs["biot_alpha"])
 
-    def _raw_prestress(self) -> NDArray[np.float64]:
-        """ζσ0 per cell, ζ = ζ_in·ρ^[follows] (see :class:`MechanicsParams`)."""
-        zeta = self._inputs["prestress_factor"]
+    def _raw_prestress(self, cells: NDArray[np.intp] | None = None) -> NDArray[np.float64]:
+        """ζσ0 per cell (of ``cells`` only, if given), ζ = ζ_in·ρ^[follows] (see :class:`MechanicsParams`)."""
+        at = slice(None) if cells is None else cells
+        zeta = self._inputs["prestress_factor"][at]
         if self.params.prestress_follows_damage is True:
-            zeta = zeta * self._inputs["stiffness_factor"]
-        return self._s0 * zeta[:, None]
+            zeta = zeta * self._inputs["stiffness_factor"][at]
+        return self._s0[at] * zeta[:, None]
 
     def _prestress(self) -> NDArray[np.float64]:
         """The prestress of the weak form: ζσ0, less the normal part released cells shed."""
@@ -635,22 +636,11 @@ class MechanicsSolver(ComponentBase):
 
     def _prestress_of(self, cells: NDArray[np.intp]) -> NDArray[np.float64]:
         """:meth:`_prestress` of the given cells only (the same per-cell arithmetic)."""
-        zeta = self._inputs["prestress_factor"][cells]
-        if self.params.prestress_follows_damage is True:
-            zeta = zeta * self._inputs["stiffness_factor"][cells]
-        s = self._s0[cells] * zeta[:, None]
-        rel = self._inputs["crack_release"][cells]
-        o = np.flatnonzero(rel > 0.0)
-        if o.size:
-            lam = np.broadcast_to(np.asarray(self.material.lam, dtype=float), (self.n_cells,))[cells[o]]
-            mu = np.broadcast_to(np.asarray(self.material.mu, dtype=float), (self.n_cells,))[cells[o]]
-            th = self._inputs["crack_angle"][cells[o]]
-            cnn, m = normal_stiffness(th, lam, mu)
-            nx, ny = np.cos(th), np.sin(th)
-            so = s[o]
-            normal = nx ** 2 * so[:, 0] + ny ** 2 * so[:, 1] + 2 * nx * ny * so[:, 2]
-            s[o] -= ((rel[o] / m) * normal)[:, None] * cnn
-        return s
+        n = self.n_cells
+        rel = NormalRelease.of(self._inputs["crack_release"][cells], self._inputs["crack_angle"][cells],
+                               lam=np.broadcast_to(np.asarray(self.material.lam, dtype=float), (n,))[cells],
+                               mu=np.broadcast_to(np.asarray(self.material.mu, dtype=float), (n,))[cells])
+        return rel.released_prestress(self._raw_prestress(cells))
 
     def _solve(self) -> None:
         self._ensure_factor()
