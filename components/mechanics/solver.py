@@ -573,7 +573,13 @@ class MechanicsSolver(ComponentBase):
                 self._K = None  # the full stiffness, assembled when asked for (:meth:`_full_stiffness`)
             with self.timer("factorization"):
                 # a low-rank update if it can (``delta``: the change of a matrix updated in place)
-                self._factor = refactor(self._factor, self._Kred, spd=True, delta=delta)
+                try:
+                    self._factor = refactor(self._factor, self._Kred, spd=True, delta=delta)
+                except BaseException:
+                    # the kept matrix was changed in place and may no longer match the factor or
+                    # the recorded inputs: forget both, so that the next solve starts afresh
+                    self.discard_factorizations()
+                    raise
             self.n_factorizations += 1
             self._dirty = False
 

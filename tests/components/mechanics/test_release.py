@@ -231,6 +231,44 @@ def test_stiffness_updated_on_the_changed_cells_equals_a_fresh_assembly_bit_for_
     assert n_updated == 5
 
 
+def test_a_failed_refactorisation_leaves_no_half_updated_stiffness(monkeypatch):
+    """``_changed_stiffness`` updates the kept matrix in place before the factor is refreshed. If
+    that refresh raises (a singular update, an interrupt), the kept matrix no longer matches the
+    factor nor the inputs it was recorded with; the next solve must then start afresh and give
+    what a fresh component gives, bit for bit, not an update that sees no change."""
+    from components.mechanics import solver as solver_module
+    from components.mechanics.params import Fixed
+
+    d = rectangle(1.0, 1.0, 0.05)
+    params = MechanicsParams(boundary_conditions=(Fixed(boundary="bottom"), Roller(boundary="left"),
+                                                  Traction(boundary="top", traction=(0.0, -T))))
+    rng = np.random.default_rng(3)
+    rel0, ang = np.where(rng.random(d.n_cells) < 0.2, 0.99, 0.0), rng.random(d.n_cells) * np.pi
+    m = MechanicsSolver(d, _material(d), params)
+    m.set("crack_release", rel0), m.set("crack_angle", ang)
+    m.setup(0.0)
+    m.do_step(0.0, 1.0)
+    rho = np.ones(d.n_cells)
+    rho[rng.choice(d.n_cells, 5, replace=False)] = 1e-5  # a nucleation: an in-place update
+    m.set("stiffness_factor", rho)
+
+    def failing(*args, **kwargs):
+        raise RuntimeError("refactorisation failed")
+
+    real = solver_module.refactor
+    monkeypatch.setattr(solver_module, "refactor", failing)
+    with pytest.raises(RuntimeError, match="refactorisation failed"):
+        m.do_step(1.0, 1.0)
+    monkeypatch.setattr(solver_module, "refactor", real)
+    m.do_step(1.0, 1.0)
+
+    fresh = MechanicsSolver(d, _material(d), params)
+    fresh.set("crack_release", rel0), fresh.set("crack_angle", ang), fresh.set("stiffness_factor", rho)
+    fresh.setup(1.0)
+    fresh.do_step(1.0, 1.0)
+    assert np.array_equal(m.get("displacement"), fresh.get("displacement"))
+
+
 def test_a_factor_refreshed_with_its_own_matrix_changed_in_place_needs_the_delta():
     """Updated in place, the factorised matrix cannot be compared with itself: without the change
     given, the refresh would silently keep the old factor."""
