@@ -27,7 +27,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from step_breakdown import build, machine
 
-from components.fem import Factorization
+from components.fem import Factorization, matvec_add
 from components.flow import FlowSolver
 from components.mechanics import MechanicsSolver
 from coupler.acceleration import Anderson
@@ -121,7 +121,57 @@ def profile(nx: int, warmup: int, steps: int, iterate: str) -> dict:
     row["total per iteration"] = 1e3 * (step + sum(timer.totals[lab] for lab in LABELS)) / its
     solves = row[LABELS[0]]
     row["all but linear solves"] = row["total per iteration"] - solves
+    row[FLOOR_ROW], row[FLOOR_ACC_ROW] = product_floor(sim)
     return row
+
+
+#: the bare sparse products of one iteration, timed right after the back-substitutions
+FLOOR_ROW = "bare products after the solves (floor)"
+#: Anderson's two passes over its stored columns, timed the same way
+FLOOR_ACC_ROW = "bare Anderson passes after the solves (floor)"
+
+
+def product_floor(sim, trials: int = 40, depth: int = 5) -> tuple[float, float]:
+    """CPU ms of the sparse products one iteration cannot do without, in the cache state they meet.
+
+    Per trial: the two back-substitutions (mechanics, flow) on the current right-hand sides, as in
+    an iteration, so that they evict what they evict; then the four products an iteration needs,
+    each a single ``matvec_add`` into a preallocated vector (no copy, no Python between them):
+    the mechanics' right-hand side TᵀB p, σ̄ = c + S_u ũ + S_p p, and the flow's right-hand side
+    −C_K σ̄. The median over ``trials``. What no code that applies these operators as stored
+    sparse matrices can go below, whatever the language.
+
+    Second value: the least an AA(``depth``) update reads, timed the same way: the inner products
+    of the new residual with the ``depth`` stored residual differences (V r) and the combination of
+    the ``depth`` stored differences of H (Wᵀ c), two BLAS gemv on the stacked (p, σ̄) length.
+    """
+    m, f = sim.mechanics, sim.flow
+    _, S_u, S_p = m._stress_operators("cell")
+    p = np.ascontiguousarray(m._inputs["pressure"])
+    x = np.ascontiguousarray(m._x)
+    rhs_m, sig, rhs_f = np.zeros(m._TtB.shape[0]), np.zeros(S_u.shape[0]), np.zeros(f._neg_C_K_free.shape[0])
+    b_m = m._TtB @ p
+    b_f = f._neg_C_K_free @ np.asarray(f._inputs[f._sig_in]).reshape(-1)
+    n = p.size + sig.size
+    rng = np.random.default_rng(0)
+    V, W, r, c = rng.random((depth, n)), rng.random((depth, n)), rng.random(n), rng.random(depth)
+    times, acc = [], []
+    for _ in range(trials):
+        m._factor.solve(b_m)
+        f._factor.solve(b_f)
+        t0 = time.process_time()
+        matvec_add(m._TtB, p, rhs_m)
+        matvec_add(S_u, x, sig)
+        matvec_add(S_p, p, sig)
+        matvec_add(f._neg_C_K_free, sig, rhs_f)
+        times.append(time.process_time() - t0)
+        m._factor.solve(b_m)
+        f._factor.solve(b_f)
+        t0 = time.process_time()
+        V @ r
+        W.T @ c
+        acc.append(time.process_time() - t0)
+    return 1e3 * float(np.median(times)), 1e3 * float(np.median(acc))
 
 
 def operator_sizes(sim) -> dict:
@@ -171,6 +221,8 @@ def write(rows: list[dict], args) -> None:
     for k in keys:
         if k in ("unknowns", "load_start", "load_end", "warmup", "steps", "repeats"):
             continue
+        if k in (FLOOR_ROW, FLOOR_ACC_ROW):
+            continue  # a bound, not a share of the iteration: rendered in bounds()
         fmt = "{:,d}" if k == "iterations" or k.startswith("nonzeros") else "{:.2f}"
         name = f"**{k}**" if k in ("all but linear solves", "total per iteration") else k
         lines.append(f"| {name} | " + " | ".join(fmt.format(r[k]) for r in rows) + " |")
@@ -217,6 +269,14 @@ def bounds(rows: list[dict]) -> list[str]:
                    f"passes), Anderson {r[ACC_ROW]:.2f} ms, all other rows {rest:.2f} ms — "
                    + ("**met**." if r["all but linear solves"] <= budget else
                       f"**not met**, {r['all but linear solves'] - budget:.2f} ms over."))
+        if FLOOR_ROW in r:
+            floor, acc = r[FLOOR_ROW], r[FLOOR_ACC_ROW]
+            out.append(f"  Floor, each timed right after the two back-substitutions: the four bare products "
+                       f"{floor:.2f} ms ({1e6 * floor / nnz:.2f} ns per nonzero) and Anderson's two passes over "
+                       f"its columns {acc:.2f} ms, together {floor + acc:.2f} ms, "
+                       f"{100 * (floor + acc) / budget:.0f} % of the budget. Left for the exchange, the "
+                       f"snapshots, the convergence measures and all the Python: {budget - floor - acc:.2f} ms, "
+                       f"against {r['all but linear solves'] - spmv - r[ACC_ROW]:.2f} ms these take now.")
     return out
 
 
@@ -236,9 +296,26 @@ READING: list[str] = [
     "inside its inner products (1.01–1.04 → 0.93–0.97 ms). Iteration counts and results are",
     "unchanged (to rounding).",
     "",
-    "At 1.1e5 unknowns the target is out of reach for this structure: the three mat-vec rows alone",
-    "exceed the budget. At 1.1e6 the mat-vecs and Anderson (about 20 passes over the stacked",
-    "(p, σ̄) vector, memory-bound) leave too little for the exchange, snapshots and Python. Anderson",
+    "Machines. The previous version of this page (commit 6f6a9b6) was measured on an Intel Xeon VM",
+    "(2 cores), where a warm iteration at 1.1e5 / 1.1e6 unknowns took 11.04 / 178.12 ms of",
+    "back-substitutions and 4.48 / 38.04 ms of everything else (28.9 % / 17.6 %); the table above",
+    "is from an AMD EPYC VM (2 cores, 32 MiB L3), with slower back-substitutions and a faster rest.",
+    "The code changed in between as well, so not all of the difference is the machine's.",
+    "",
+    "Why the target is out of reach at 1.1e5 unknowns, whatever the code outside the solves: the",
+    "floor lines above time what an iteration cannot do without, each right after the two",
+    "back-substitutions, as in an iteration. The four sparse products (the mechanics' right-hand",
+    "side, σ̄ from ũ and p, the flow's right-hand side) read their CSR data once (12 bytes per",
+    "nonzero, already about 1 ns per nonzero, i.e. memory-bound), and an AA(5) update must at least",
+    "read its five stored residual differences and its five differences of H once each. These two",
+    "alone take the whole 10 % budget at 1.1e5 unknowns, before any exchange, snapshot, convergence",
+    "measure or Python. A compiled or matrix-free kernel would still read each cell's connectivity,",
+    "gradients and coefficients: about 145 bytes per cell for the two mechanics products, against",
+    "168 for their CSR data (12 bytes per nonzero, 14 nonzeros per cell), which does not close the",
+    "gap. At 1.1e6 the floor leaves a few ms per iteration, less than the exchange (copies of the",
+    "cell and node fields), snapshots, convergence measures and the coupler's vector work take now.",
+    "The share falls with size (the factor's fill grows faster than the operators), so the target",
+    "may hold above the sizes measured here; we have not measured there. Anderson",
     "on the pressure block alone (`--iterate pressure`, `coupling.iterate`) shortens its vectors 3×:",
     "one run at 1.1e5 unknowns (before the two changes above) gave 4.38 ms outside the solves per",
     "iteration against 5.13 ms for the stacked iterate in the same session, but 28 coupling",
