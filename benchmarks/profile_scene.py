@@ -13,6 +13,13 @@ share of the phases: mesh rebuilds after a refinement (assembly, setup factorisa
 refinement and transfer), nucleation re-solves (factor update or refactorisation, solves), the
 coupled step and the rest. Numbers are of this machine and of the installed sparse backend.
 
+The profiler reads the process's CPU clock (a system call, not the vDSO) at every Python call
+and return, so profiled steps take longer than unprofiled ones, by how many Python calls they
+make: §6.2 case 1 steps 63–64 from a saved state took 80.4 s of CPU profiled and 59.3 s without
+the profiler on an AMD EPYC VM (the other core busy with another run in both). Compare versions
+under the same mode; ``--no-profile`` times the steps alone (the per-step lines), for costs to
+quote.
+
 ``--save-state FILE`` pickles the scene and the controller (with its simulation) after the
 last step; ``--load-state FILE`` continues from such a file for ``--steps`` more steps, all
 profiled. Factorisations are not picklable: the file holds their matrices, and loading
@@ -343,6 +350,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=16)
     ap.add_argument("--from-step", type=int, default=13, help="first profiled step (0-based)")
     ap.add_argument("--dump", type=Path, default=None, help="also write the raw pstats to this file")
+    ap.add_argument("--no-profile", action="store_true",
+                    help="time the steps without cProfile (its per-call CPU clock inflates them), no phases")
     ap.add_argument("--save-state", type=Path, default=None, help="pickle scene and controller at the end")
     ap.add_argument("--load-state", type=Path, default=None,
                     help="continue from a --save-state file (--scene and --from-step are ignored)")
@@ -413,7 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             n_events = len(ctl.events)
             if trace is not None:
                 trace.install()
-        if k >= a.from_step:
+        if k >= a.from_step and not a.no_profile:
             prof.enable()
         report = sim.step(scene.time.dt)
         ctl.after_step(sim, report)
@@ -428,6 +437,8 @@ def main(argv: list[str] | None = None) -> int:
         rows = trace.rows + trace.event_rows(ctl.events[n_events:], first=n_events)
         a.trace_refinements.write_text("".join(json.dumps(r) + "\n" for r in rows))
         print(trace_summary(rows))
+    if a.no_profile:
+        return 0
     stats = pstats.Stats(prof)
     if a.dump is not None:
         stats.dump_stats(a.dump)

@@ -79,3 +79,15 @@ def test_profiled_settings_replace_topology_fields_and_refuse_unknown_ones():
     assert settings.per_front is True  # the scene's settings are not touched
     with pytest.raises(TypeError, match="per_fronts"):
         ps._profiled_settings(settings, None, [], ["per_fronts=false"])
+
+
+def test_no_profile_times_the_steps_without_the_profiler(capsys):
+    """``--no-profile`` (costs to quote: the profiler's clock reads inflate a step) prints the
+    per-step lines and no profile; without it the phases follow."""
+    ps = _profile_scene()
+    args = ["--scene", "pressurized_crack", "--steps", "2", "--from-step", "1"]
+    for extra, profiled in (([], True), (["--no-profile"], False)):
+        assert ps.main(args + extra) == 0
+        out = capsys.readouterr().out
+        assert "step 2: wall" in out
+        assert ("profiled CPU time" in out) is profiled
