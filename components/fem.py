@@ -13,6 +13,7 @@ from __future__ import annotations
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -161,6 +162,46 @@ class CellwiseMatrix:
                             shape=P.shape)
         out.has_sorted_indices = P.has_sorted_indices
         return out
+
+    def rematrix(self, old: sp.csr_matrix, old_coeff: NDArray[np.float64], coeff: NDArray[np.float64],
+                 *, max_fraction: float = 0.05) -> sp.csr_matrix:
+        """:meth:`matrix` of ``coeff`` from ``old`` = :meth:`matrix` of ``old_coeff``, recomputing
+        only the entries the changed cells feed (O(changed cells) instead of a pass over the
+        weights); a fresh :meth:`matrix` if more than ``max_fraction`` of the cells changed.
+
+        Bit for bit :meth:`matrix` of ``coeff``: an entry's value is its row of the weights times
+        ``coeff``, the same sum in the same order as the whole mat-vec. ``old`` is not changed
+        (its index arrays are shared with the result).
+
+        >>> from skfem import MeshTri, Basis, ElementTriP1, BilinearForm
+        >>> from skfem.helpers import dot, grad
+        >>> op = CellwiseMatrix.from_form(BilinearForm(lambda u, v, w: dot(grad(u), grad(v))),
+        ...                               Basis(MeshTri().refined(2), ElementTriP1()))
+        >>> c0 = np.ones(32); c1 = c0.copy(); c1[5] = 1e-3
+        >>> A = op.rematrix(op.matrix(c0), c0, c1, max_fraction=0.5)
+        >>> bool(np.array_equal(A.data, op.matrix(c1).data))
+        True
+        """
+        coeff = np.asarray(coeff, dtype=float)
+        cells = np.flatnonzero(coeff != old_coeff)
+        if (cells.size > max_fraction * coeff.size or old.shape != self.pattern.shape
+                or old.nnz != self.weights.shape[0]):
+            return self.matrix(coeff)
+        data = old.data.copy()
+        if cells.size:
+            by_cell = self._entries_by_cell
+            starts, lengths = by_cell.indptr[cells], np.diff(by_cell.indptr)[cells]
+            first = np.cumsum(lengths) - lengths  # where each cell's run starts in the gathered list
+            pos = np.unique(by_cell.indices[np.arange(lengths.sum()) + np.repeat(starts - first, lengths)])
+            data[pos] = self.weights[pos] @ coeff
+        out = sp.csr_matrix((data, old.indices, old.indptr), shape=old.shape)
+        out.has_sorted_indices = old.has_sorted_indices
+        return out
+
+    @cached_property
+    def _entries_by_cell(self) -> sp.csc_matrix:
+        """The weights by column: the entries each cell feeds (``indices[indptr[c]:indptr[c+1]]``)."""
+        return self.weights.tocsc()
 
 
 def congruent_cellwise(parts: list[tuple[CellwiseMatrix, NDArray[np.float64]]], reduce: NDArray[np.int64],

@@ -255,7 +255,8 @@ class ContactRule:
     #: ``"gap"``: a damaged cell is rock with α^f whose normal opens, w = [s]₊/(λ+2μ) with
     #: s = n·(Ce + σ0)·n (:mod:`components.mechanics.release`), one quantity deciding both ways
     law: str = "binary"
-    #: the last band normals, (domain, damage, normals, radius): a cache, not a parameter
+    #: caches, not parameters: the last band normals ``"last"`` (domain, damage, normals, radius)
+    #: and crack angles ``"angle"`` (normals, damage, angle)
     _normals: dict[str, Any] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -299,13 +300,26 @@ class ContactRule:
                 raise ValueError(f"topology.alpha_f = {alpha_f!r}: must be 1 with contact_law = 'gap'")
             dmg = np.asarray(damage, bool)
             one = np.ones(dmg.size)
+            angle = self._crack_angle(dmg, normals)
             return {"stiffness_factor": one, "prestress_factor": one.copy(),
                     "biot_alpha": np.where(dmg, alpha_f, alpha_m),
                     "crack_release": np.where(open_cells & dmg, 1.0 - rho0, 0.0),
-                    "crack_angle": np.where(dmg, np.arctan2(normals[:, 1], normals[:, 0]), 0.0)}
+                    "crack_angle": angle}
         v = np.where(open_cells, rho0, 1.0)
         return {"stiffness_factor": v, "prestress_factor": v.copy(),
                 "biot_alpha": np.where(open_cells, alpha_f, alpha_m)}
+
+    def _crack_angle(self, damage: NDArray[np.bool_], normals: Array) -> Array:
+        """The crack angle of the damaged cells (0 elsewhere), as a fresh array. The normals are
+        fixed once a cell is damaged and replaced, never changed in place, when cells are added
+        (:meth:`crack_normals`), so the arctan2 (about 40 ns per cell, 2–3 % of a §6.2 capped
+        step when taken at every contact re-solve) is taken once per normals and damage."""
+        hit = self._normals.get("angle")
+        if hit is None or hit[0] is not normals or not np.array_equal(hit[1], damage):
+            angle = np.zeros(damage.size)
+            angle[damage] = np.arctan2(normals[damage, 1], normals[damage, 0])
+            self._normals["angle"] = hit = (normals, damage.copy(), angle)
+        return hit[2].copy()
 
     def cell_inputs(self, controller: Any, open_cells: NDArray[np.bool_], sim: Any | None = None,
                     damage: NDArray[np.bool_] | None = None) -> dict[str, Array]:

@@ -235,3 +235,36 @@ def test_a_large_change_after_updates_refactorises_from_the_symbolic_analysis():
     x = f.solve(b)
     assert np.linalg.norm(x - x_ref) <= 1e-6 * np.linalg.norm(x_ref)  # κ·residual, as [TEST_2]
     assert np.linalg.norm(K2 @ x - b) <= UPDATE_RESIDUAL_TOL * np.linalg.norm(b)  # as the updated factors
+
+
+def test_cellwise_rematrix_equals_a_fresh_matrix_bit_for_bit():
+    """A nucleation changes α in a few cells; the mechanics' TᵀB is then recomputed on the
+    entries those cells feed only (``CellwiseMatrix.rematrix``). It must be the fresh
+    ``matrix`` to the last bit (a resumed run assembles afresh), leave the old matrix alone, and
+    fall back to a fresh matrix above ``max_fraction`` of the cells changed."""
+    m = _mechanics(0.05)
+    op = m._op_TtB
+    nc = m.n_cells
+    rng = np.random.default_rng(11)
+    alpha = np.full(nc, 0.1)
+    A = op.matrix(alpha)
+    for trial in range(5):
+        new = alpha.copy()
+        new[rng.choice(nc, 6 if trial < 4 else nc // 2, replace=False)] = 1.0
+        before = A.data.copy()
+        B = op.rematrix(A, alpha, new, max_fraction=0.05)
+        fresh = op.matrix(new)
+        assert np.array_equal(B.data, fresh.data)
+        assert np.array_equal(B.indices, fresh.indices) and np.array_equal(B.indptr, fresh.indptr)
+        assert np.array_equal(A.data, before)  # the old matrix is not changed
+        assert not np.array_equal(B.data, A.data)  # the change reached the matrix
+        A, alpha = B, new
+    # the mechanics keeps TᵀB this way across its solves
+    m.setup(0.0)
+    m.set("biot_alpha", alpha)
+    m.do_step(0.0, 1.0)
+    alpha2 = alpha.copy()
+    alpha2[:3] = 0.5
+    m.set("biot_alpha", alpha2)
+    m.do_step(1.0, 1.0)
+    assert np.array_equal(m._TtB.data, op.matrix(alpha2).data)
