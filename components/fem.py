@@ -182,10 +182,11 @@ class CellwiseMatrix:
         >>> bool(np.array_equal(A.data, op.matrix(c1).data))
         True
         """
-        coeff = np.asarray(coeff, dtype=float)
+        coeff, old_coeff = np.asarray(coeff, dtype=float), np.asarray(old_coeff, dtype=float)
+        if old_coeff.shape != coeff.shape or old.shape != self.pattern.shape or old.nnz != self.weights.shape[0]:
+            return self.matrix(coeff)
         cells = np.flatnonzero(coeff != old_coeff)
-        if (cells.size > max_fraction * coeff.size or old.shape != self.pattern.shape
-                or old.nnz != self.weights.shape[0]):
+        if cells.size > max_fraction * coeff.size:
             return self.matrix(coeff)
         data = old.data.copy()
         if cells.size:

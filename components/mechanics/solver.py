@@ -603,8 +603,8 @@ class MechanicsSolver(ComponentBase):
             alpha_key = self._versions("biot_alpha")
             if alpha_key != getattr(self, "_TtB_key", None):  # TᵀB of α: on the changed cells' entries
                 alpha, kept = self._inputs["biot_alpha"], getattr(self, "_TtB_alpha", None)
-                self._TtB = (self._op_TtB.rematrix(self._TtB, kept, alpha, max_fraction=self.INCREMENTAL_CELLS)
-                             if kept is not None and kept.shape == alpha.shape else self._op_TtB.matrix(alpha))
+                self._TtB = (self._op_TtB.matrix(alpha) if kept is None else
+                             self._op_TtB.rematrix(self._TtB, kept, alpha, max_fraction=self.INCREMENTAL_CELLS))
                 self._TtB_key, self._TtB_alpha = alpha_key, alpha.copy()
             if not self._updated_load():
                 f = self._external_load()
