@@ -123,6 +123,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
     since = "" if res.resumed_from_step is None else f" (resumed from step {res.resumed_from_step})"
     print(f"completed {s['steps']} steps to t = {s['time_s']:g} s in {s['wall_time_s']:.1f} s{since}; "
           f"outputs in {out}")
+    capped = (s.get("topology") or {}).get("capped_steps", 0)
+    if capped:
+        print(f"note: {capped} step(s) stopped at topology.max_inner_iterations nucleations with the "
+              f"growth not settled (first at t = {s['topology']['capped_times_s'][0]:g} s; "
+              "summary.json: topology.capped_times_s)")
     return EXIT_OK
 
 

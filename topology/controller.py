@@ -282,6 +282,8 @@ class ControllerState:
     mesh: Mapping[str, Any] | None = None
     #: the fixed crack normal of each damaged cell (NaN: none yet), for the gap contact law
     crack_normals: NDArray[np.float64] | None = None
+    #: times of the steps whose inner loop reached ``max_inner_iterations`` with |ω*| ≥ A_n left
+    capped_times: tuple[float, ...] = ()
 
     def copy(self) -> ControllerState:
         """Independent deep copy."""
@@ -299,6 +301,7 @@ class ControllerState:
             mesh_history=tuple(self.mesh_history),
             mesh=None if self.mesh is None else _copy_mesh_dict(self.mesh),
             crack_normals=None if self.crack_normals is None else self.crack_normals.copy(),
+            capped_times=tuple(self.capped_times),
         )
 
 
@@ -606,6 +609,9 @@ class TopologyController:
         self._insitu = None if insitu_stress is None else np.broadcast_to(
             np.asarray(insitu_stress, dtype=float), (n, np.shape(insitu_stress)[-1])).copy()
         self.events: list[NucleationEvent] = []
+        #: times of the steps that ended at the cap of nucleations with |ω*| ≥ A_n left (the
+        #: inner loop of Algorithm 1 did not settle: unstable growth at frozen pressure)
+        self.capped_times: list[float] = []
         self.critical_pressure: float | None = None
         self.critical_pressure_step: float | None = None
         self.nucleation_time: float | None = None
@@ -734,6 +740,8 @@ class TopologyController:
             changed = True
         else:
             if _area_of(self.topological_derivative() < 0, self._areas()) >= s.nucleation_area:
+                # a controller pickled before this record has none yet
+                self.capped_times = [*getattr(self, "capped_times", []), float(self.simulation.time)]
                 warnings.warn(f"topology: {s.max_inner_iterations} nucleations in one step at t = "
                               f"{self.simulation.time!r} s; continuing with |ω*| ≥ A_n", RuntimeWarning,
                               stacklevel=2)
@@ -981,7 +989,7 @@ class TopologyController:
             critical_pressure=self.critical_pressure, critical_pressure_step=self.critical_pressure_step,
             nucleation_time=self.nucleation_time, previous=dict(self._prev),
             mechanics_state=self._mech_state, mesh_history=tuple(self.mesh_history), mesh=mesh,
-            crack_normals=self.crack_normals,
+            crack_normals=self.crack_normals, capped_times=tuple(getattr(self, "capped_times", ())),
         ).copy()
 
     def set_state(self, state: ControllerState) -> None:
@@ -1001,6 +1009,7 @@ class TopologyController:
         self._prev = dict(st.previous)
         self._mech_state = st.mechanics_state
         self.mesh_history = list(st.mesh_history)
+        self.capped_times = list(st.capped_times)
 
     def summary(self) -> dict[str, Any]:
         """JSON-friendly results (for the runner's summary.json)."""
@@ -1014,6 +1023,9 @@ class TopologyController:
             "calibration_c": self.settings.calibration,
             "events": len(self.events),
             "refinements": self.refinements,
+            # steps whose inner loop hit max_inner_iterations with |ω*| ≥ A_n left: not settled
+            "capped_steps": len(getattr(self, "capped_times", ())),
+            "capped_times_s": list(getattr(self, "capped_times", ())),
             "mesh_cells": self.simulation.domain.n_cells,
             "mesh_history": [{"time_s": t, "cells": n, "damaged_length_m": ell}
                              for t, n, ell in self.mesh_history],

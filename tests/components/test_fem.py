@@ -255,7 +255,8 @@ def test_cellwise_rematrix_equals_a_fresh_matrix_bit_for_bit():
         B = op.rematrix(A, alpha, new, max_fraction=0.05)
         fresh = op.matrix(new)
         assert np.array_equal(B.data, fresh.data)
-        assert np.array_equal(B.indices, fresh.indices) and np.array_equal(B.indptr, fresh.indptr)
+        assert np.array_equal(B.indices, fresh.indices)
+        assert np.array_equal(B.indptr, fresh.indptr)
         assert np.array_equal(A.data, before)  # the old matrix is not changed
         assert not np.array_equal(B.data, A.data)  # the change reached the matrix
         A, alpha = B, new

@@ -200,6 +200,18 @@ def test_successful_run_exits_0(tmp_path: Path) -> None:
     assert proc.stderr == ""  # no progress bar when stderr is not a terminal
 
 
+def test_a_run_with_unsettled_growth_says_so(tmp_path: Path) -> None:
+    """Steps stopped at the cap of nucleations (growth not settled at frozen pressure) are counted
+    in summary.json and named on stdout, not only warned about."""
+    scene = SCENES_DIR / "pressurized_crack.toml"
+    code, out, err = _run_main(["run", str(scene), "--out", str(tmp_path),
+                                "--set", "topology.max_inner_iterations=1"])
+    assert code == 0, err
+    topo = json.loads((tmp_path / "summary.json").read_text())["topology"]
+    assert topo["capped_steps"] == len(topo["capped_times_s"]) > 0
+    assert f"note: {topo['capped_steps']} step(s) stopped at topology.max_inner_iterations" in out
+
+
 # -- --set and --probe ---------------------------------------------------------------------------
 def test_set_changes_the_run(tmp_path: Path) -> None:
     code, _, err = _run_main(["run", str(TERZAGHI), "--out", str(tmp_path), *FAST,

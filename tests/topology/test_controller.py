@@ -220,6 +220,8 @@ def test_state_round_trip_and_no_aliasing():
     sim.schedule = WellSchedule(rate=100 * SMALL.lefm, cap=1.2 * SMALL.lefm)
     sim.step(1.0)
     ctl.after_step(sim)
+    assert ctl.events
+    assert ctl.capped_times == []
     st = ctl.get_state()
     dmg0, n_events = st.damage.copy(), len(st.events)
     # mutating the live controller does not change the snapshot
@@ -249,14 +251,27 @@ def test_state_round_trip_and_no_aliasing():
         small.set_state(state)
 
 
-def test_max_inner_iterations_warns():
+def test_max_inner_iterations_warns_and_records_the_unsettled_step():
+    """A step whose inner loop stops at the cap with |ω*| ≥ A_n left did not settle (Algorithm 1's
+    while loop did not end): besides the warning, its time goes into the controller's state and
+    summary, so that a run reports it; a restored earlier state forgets it."""
     ctl = pressurized_crack(SMALL, max_inner_iterations=1)
     sim = ctl.simulation
+    before = ctl.get_state()
     sim.schedule = WellSchedule(rate=100 * SMALL.lefm, cap=2.0 * SMALL.lefm)
     sim.step(1.0)
     with pytest.warns(RuntimeWarning, match="nucleations in one step"):
         ctl.after_step(sim)
     assert len(ctl.events) == 1
+    assert ctl.capped_times == [sim.time]
+    assert ctl.summary()["capped_steps"] == 1
+    assert ctl.summary()["capped_times_s"] == [sim.time]
+    after = ctl.get_state()
+    ctl.set_state(before)
+    assert ctl.capped_times == []
+    assert ctl.summary()["capped_steps"] == 0
+    ctl.set_state(after)
+    assert ctl.capped_times == [sim.time]
 
 
 # --- the coupled path -------------------------------------------------------------------------------
