@@ -121,7 +121,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         close()
     s = res.summary
     since = "" if res.resumed_from_step is None else f" (resumed from step {res.resumed_from_step})"
-    print(f"completed {s['steps']} steps to t = {s['time_s']:g} s in {s['wall_time_s']:.1f} s{since}; "
+    done = "completed" if s["status"] == "completed" else f"stopped ({s['stop_reason']}) after"
+    print(f"{done} {s['steps']} steps to t = {s['time_s']:g} s in {s['wall_time_s']:.1f} s{since}; "
           f"outputs in {out}")
     capped = (s.get("topology") or {}).get("capped_steps", 0)
     if capped:

@@ -277,6 +277,8 @@ class _Runner:
         self._sampler: ProbeSampler | None = None
         self._t0 = _time.perf_counter()
         self._wall0 = self.book.wall_time_s
+        #: why the run stopped before its end (the controller's ``stop_reason``), or None
+        self.stopped: str | None = None
 
     # -- loop ---------------------------------------------------------------------------
     def execute(self) -> Result:
@@ -291,9 +293,9 @@ class _Runner:
                 self._write_summary("failed", f"{type(exc).__name__}: {exc}")
             raise
         if self.scene.output.checkpoint_every:
-            self._checkpoint()  # resuming a finished run is then a no-op
+            self._checkpoint()  # resuming a finished run is then a no-op (a stopped one goes on)
         self._figures()
-        summary = self._write_summary("completed", None)
+        summary = self._write_summary("completed" if self.stopped is None else "stopped", None)
         return self._result(summary)
 
     def _loop(self) -> None:
@@ -309,13 +311,17 @@ class _Runner:
             self.book.step = k
             self.book.iterations.append(int(report.iterations))
             self._after_step(report)
-            if k % self.scene.output.every == 0 or k == t.steps:
+            stop = self._stop_reason()
+            if k % self.scene.output.every == 0 or k == t.steps or stop:
                 self._output(k)
             every = self.scene.output.checkpoint_every
-            if every and k % every == 0 and k < t.steps:
+            if every and k % every == 0 and k < t.steps and not stop:
                 self._checkpoint()
             if self.progress is not None:
                 self.progress(Progress(k, t.steps, self.sim.time, t.end, int(report.iterations), report.dt))
+            if stop:
+                self.stopped = stop
+                return
 
     # -- adaptive steps -----------------------------------------------------------------
     def _make_stepper(self, state: dict[str, Any] | None) -> AdaptiveStepper | None:
@@ -344,12 +350,20 @@ class _Runner:
                 self.book.iterations.append(int(report.iterations))
                 self.book.events.extend(_plain(e, self.sim.time) for e in verdict.events)
                 done = reached(self.sim.time, t.end)
-                if reached(self.sim.time, stop) or (o.interval is None and k % o.every == 0):
+                halt = self._stop_reason()
+                if reached(self.sim.time, stop) or (o.interval is None and k % o.every == 0) or halt:
                     self._output(k)
-                if o.checkpoint_every and k % o.checkpoint_every == 0 and not done:
+                if o.checkpoint_every and k % o.checkpoint_every == 0 and not done and not halt:
                     self._checkpoint()
                 if self.progress is not None:
                     self.progress(Progress(k, None, self.sim.time, t.end, int(report.iterations), report.dt))
+                if halt:
+                    self.stopped = halt
+                    return
+
+    def _stop_reason(self) -> str | None:
+        """The controller's request to end the run after the step just accepted (None: go on)."""
+        return getattr(self.controller, "stop_reason", None)
 
     def _after_step(self, report: StepReport) -> None:
         if self.controller is None:
@@ -458,6 +472,7 @@ class _Runner:
         summary = {
             "status": status,
             "error": error,
+            "stop_reason": self.stopped,
             "scene": self.book.scene,
             "versions": _versions(),
             "wall_time_s": self._wall(),

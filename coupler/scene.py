@@ -997,6 +997,8 @@ class Topology:
     inclusion_diameter: float | None = param(Quantity("m", gt=0), None, "d [m]; default δ")
     nucleation_fraction: float = param(Number(gt=0), 1.0, "|ω^β| per nucleation as a fraction of πd²/4 [-]")
     max_inner_iterations: int = param(Integer(ge=1), 400, "cap on nucleations per coupling step")
+    on_unsettled: str = param(Choice(("continue", "stop")), "continue",  # topology.controller.ON_UNSETTLED
+                              "a step that ends at the cap with |ω*| ≥ A_n left: continue the run, or stop it")
     per_front: bool = param(Boolean(), True,
                             "one inclusion per connected part of ω* that alone reaches A_n (true), or one "
                             "inclusion over all of ω* per iteration as in seed eq. (44) (false)")

@@ -155,6 +155,10 @@ class RefinementSettings:
                              f"{', '.join(map(repr, TRACK_DIRECTIONS))}")
 
 
+#: allowed values of :attr:`TopologySettings.on_unsettled`
+ON_UNSETTLED = ("continue", "stop")
+
+
 @dataclass(frozen=True, kw_only=True)
 class TopologySettings:
     """Damage model and nucleation settings (SI units)."""
@@ -191,6 +195,9 @@ class TopologySettings:
     unilateral: bool = False
     #: safety cap on nucleations per coupling step [-]
     max_inner_iterations: int = 400
+    #: what a step that ends at the cap with |ω*| ≥ A_n left (growth not settled) does:
+    #: ``"continue"`` the run, or ``"stop"`` it after that step (:attr:`TopologyController.stop_reason`)
+    on_unsettled: str = "continue"
     refinement: RefinementSettings = field(default_factory=lambda: RefinementSettings(enabled=False))
 
     def __post_init__(self) -> None:
@@ -214,6 +221,8 @@ class TopologySettings:
         pos("calibration", self.calibration)
         if self.max_inner_iterations < 1:
             raise ValueError(f"topology.max_inner_iterations = {self.max_inner_iterations!r}: must be >= 1")
+        if self.on_unsettled not in ON_UNSETTLED:
+            raise ValueError(f"topology.on_unsettled = {self.on_unsettled!r}: allowed {ON_UNSETTLED}")
 
     @property
     def diameter(self) -> float:
@@ -612,6 +621,8 @@ class TopologyController:
         #: times of the steps that ended at the cap of nucleations with |ω*| ≥ A_n left (the
         #: inner loop of Algorithm 1 did not settle: unstable growth at frozen pressure)
         self.capped_times: list[float] = []
+        #: why the run should stop after the last :meth:`after_step` (``on_unsettled = "stop"``), or None
+        self.stop_reason: str | None = None
         self.critical_pressure: float | None = None
         self.critical_pressure_step: float | None = None
         self.nucleation_time: float | None = None
@@ -714,6 +725,7 @@ class TopologyController:
             raise ValueError("after_step: the simulation is not controller.simulation "
                              "(after a refinement, continue with controller.simulation)")
         self._mesh_changed = False
+        self.stop_reason = None
         self._frozen_pressure = self.simulation.mechanics.get("pressure")
         if self.contact is not None:
             self.contact.update(self)  # open set at the end-of-step pressure before D_T
@@ -742,6 +754,10 @@ class TopologyController:
             if _area_of(self.topological_derivative() < 0, self._areas()) >= s.nucleation_area:
                 # a controller pickled before this record has none yet
                 self.capped_times = [*getattr(self, "capped_times", []), float(self.simulation.time)]
+                if s.on_unsettled == "stop":
+                    self.stop_reason = (f"growth not settled at t = {self.simulation.time:g} s: "
+                                        f"{s.max_inner_iterations} nucleations with |ω*| ≥ A_n left "
+                                        "(topology.on_unsettled = 'stop')")
                 warnings.warn(f"topology: {s.max_inner_iterations} nucleations in one step at t = "
                               f"{self.simulation.time!r} s; continuing with |ω*| ≥ A_n", RuntimeWarning,
                               stacklevel=2)

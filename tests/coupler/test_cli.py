@@ -212,6 +212,41 @@ def test_a_run_with_unsettled_growth_says_so(tmp_path: Path) -> None:
     assert f"note: {topo['capped_steps']} step(s) stopped at topology.max_inner_iterations" in out
 
 
+def test_on_unsettled_stop_ends_the_run_after_the_first_unsettled_step(tmp_path: Path) -> None:
+    """``topology.on_unsettled = "stop"``: a scene that only needs p_c and the onset of growth ends
+    at the first step whose growth did not settle, with its outputs written for that step, status
+    "stopped" and the reason; a resumed run goes on and stops at the next such step. A bad value is
+    refused before any compute with the key and the allowed values."""
+    scene = SCENES_DIR / "pressurized_crack.toml"
+    sets = ["--set", "topology.max_inner_iterations=1", "--set", "topology.on_unsettled=stop",
+            "--set", "time.end='40 s'", "--set", "time.steps=40", "--set", "schedule.cap='2 MPa'",
+            "--set", "output.checkpoint_every=10"]
+    code, out, err = _run_main(["run", str(scene), "--out", str(tmp_path), *sets])
+    assert code == 0, err
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "stopped"
+    assert summary["steps"] < 40
+    first = summary["topology"]["capped_times_s"]
+    assert first == [summary["time_s"]]  # it stopped at the first unsettled step
+    assert "growth not settled" in summary["stop_reason"]
+    assert summary["output_times_s"][-1] == summary["time_s"]  # that step's outputs are written
+    assert out.startswith(f"stopped (growth not settled at t = {summary['time_s']:g} s")
+
+    code, out, err = _run_main(["run", "--resume", str(tmp_path)])
+    assert code == 0, err
+    resumed = json.loads((tmp_path / "summary.json").read_text())
+    assert resumed["status"] == "stopped"
+    assert resumed["steps"] > summary["steps"]
+    assert resumed["topology"]["capped_times_s"] == [*first, resumed["time_s"]]
+
+    code, _, err = _run_main(["run", str(scene), "--out", str(tmp_path / "bad"),
+                              "--set", "topology.on_unsettled=halt"])
+    assert code == 2
+    assert "topology.on_unsettled" in err
+    assert "'continue', 'stop'" in err
+    assert "halt" in err
+
+
 # -- --set and --probe ---------------------------------------------------------------------------
 def test_set_changes_the_run(tmp_path: Path) -> None:
     code, _, err = _run_main(["run", str(TERZAGHI), "--out", str(tmp_path), *FAST,
