@@ -17,8 +17,11 @@ abandoned, and the steps completed before are reported), then writes
 * ``<docs>/paper-results.json``: critical pressure, nucleation time, damaged area, events,
   refinements, cells, steps done, wall and CPU time, the slowest step, the mechanics
   factorisations and low-rank updates, the sparse backend, and the status per scene (merged
-  with earlier entries; ``status = "budget"`` means the budget ran out before step N);
-* ``<docs>/figures/damage_<scene>.png``: the last damage, zoomed on the damaged region;
+  with earlier entries; ``status = "budget"`` means the budget ran out before step N,
+  ``"stopped"`` that the scene asked to stop at its first unsettled step,
+  ``--set topology.on_unsettled=stop``; with ``--tag TAG`` the entry is ``NAME:TAG``);
+* ``<docs>/figures/damage_<scene>.png``: the last damage, zoomed on the damaged region
+  (``damage_<scene>_<TAG>.png`` with ``--tag``);
 * for the stratified cases, a run at constant well pressure (8 MPa, topology off) and the
   time after which the pressure field stays within 1 % of its final value, the paper's
   "steady state after about 15 hours".
@@ -132,7 +135,8 @@ def _arm_budget(clock: str, seconds: float | None) -> None:
     signal.setitimer(which, max(seconds, 1e-3))
 
 
-def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock: str = "wall") -> dict:
+def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock: str = "wall",
+              tag: str | None = None) -> dict:
     """The runner's loop (build, controller, step, after_step) within a budget.
 
     A step still running when the budget is spent is abandoned: the entry reports the steps
@@ -181,9 +185,12 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
             print(f"  {name} step {k}: events {len(ctl.events)}, refinements {ctl.refinements}, "
                   f"cells {sim.domain.n_cells}, wall {time.perf_counter() - t0:.0f} s, "
                   f"CPU {time.process_time() - c0:.0f} s", file=sys.stderr, flush=True)
+            if ctl.stop_reason:  # topology.on_unsettled = "stop", as the runner honours it
+                entry["stop_reason"] = ctl.stop_reason
+                break
         wall_done, cpu_done, time_done, summary, domain, damage, counts, sim = done
-        entry.update(status="completed" if k == n else "budget", steps=k, steps_planned=n,
-                     time_reached_s=time_done, **summary)
+        status = "completed" if k == n else ("stopped" if "stop_reason" in entry else "budget")
+        entry.update(status=status, steps=k, steps_planned=n, time_reached_s=time_done, **summary)
         entry["cpu_after_step_s"] = cpu_steps
         # issue 4 item 4: cells added per metre of new band (nucleated area over δ); the whole
         # (time, cells, damaged length) history stays in the entry as mesh_history
@@ -198,7 +205,10 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
                              "prestress_follows_damage": ctl.settings.prestress_follows_damage,
                              "kappa_J_m3": ctl.kappa, "nucleation_area_m2": ctl.settings.nucleation_area}
         note = f"at t = {time_done / 3600:.2f} h" + ("" if k == n else f" (stopped after {k} of {n} steps)")
-        damage_figure(domain, damage, name, docs / "figures" / f"damage_{name}.png", note)
+        if "stop_reason" in entry:
+            note += ", the first step whose growth did not settle"
+        figure = f"damage_{name}.png" if tag is None else f"damage_{name}_{tag}.png"
+        damage_figure(domain, damage, name, docs / "figures" / figure, note)
         entry["wall_time_s"], entry["cpu_time_s"] = wall_done, cpu_done
     except Exception as exc:  # record the failure, keep going with the other scenes
         entry.update(status="failed", error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc(limit=4))
@@ -265,6 +275,8 @@ def main(argv: list[str] | None = None) -> int:
                          "time of an idle run)")
     ap.add_argument("--set", action="append", default=[], dest="overrides",
                     help="scene override applied to every scene (key.path=value)")
+    ap.add_argument("--tag", default=None,
+                    help="store the entries as NAME:TAG (and figures as damage_NAME_TAG.png), beside the rows")
     ap.add_argument("--docs", default=str(ROOT / "docs"))
     ap.add_argument("--results", default=None, help="results JSON (default: DOCS/paper-results.json)")
     ap.add_argument("--table", action="store_true", help="print the cost table from the results and exit")
@@ -280,11 +292,13 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--scene {unknown[0]!r}: allowed {', '.join(PAPER)}")
     if not (a.budget > 0):
         ap.error(f"--budget {a.budget!r}: must be > 0 s")
+    if a.tag is not None and not all(c.isalnum() or c in "_-=." for c in a.tag):
+        ap.error(f"--tag {a.tag!r}: use letters, digits and _-=. only (it names a file)")
     for name in names:
         print(f"== {name}", flush=True)
-        entry = run_scene(name, docs, a.budget, list(a.overrides), a.clock)
+        entry = run_scene(name, docs, a.budget, list(a.overrides), a.clock, a.tag)
         print(json.dumps({k: v for k, v in entry.items() if k != "traceback"}, indent=1), flush=True)
-        _merge_results(results_path, name, entry)
+        _merge_results(results_path, name if a.tag is None else f"{name}:{a.tag}", entry)
     return 0
 
 

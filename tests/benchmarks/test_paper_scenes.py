@@ -1,0 +1,47 @@
+"""``benchmarks/paper_scenes.py`` feeds the Cost table and the figures of docs/paper-reproduction.md.
+On the Griffith scene, cut short: a run with ``topology.on_unsettled = "stop"`` ends at its first
+unsettled step as the runner does (status "stopped", the reason, the steps before it), a ``--tag``
+keeps the entry and its figure beside the untagged ones, and a bad tag is refused before any run.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("paper_scenes", ROOT / "benchmarks" / "paper_scenes.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_stop_at_the_first_unsettled_step_under_a_tag(tmp_path):
+    ps = _script()
+    docs = tmp_path / "docs"
+    sets = ["topology.max_inner_iterations=1", "topology.on_unsettled=stop", "time.end='40 s'",
+            "time.steps=40", "schedule.cap='2 MPa'"]
+    argv = ["--scene", "pressurized_crack", "--budget", "600", "--clock", "cpu", "--tag", "stop", "--docs", str(docs)]
+    assert ps.main(argv + [a for s in sets for a in ("--set", s)]) == 0
+    entry = json.loads((docs / "paper-results.json").read_text())["pressurized_crack:stop"]
+    assert entry["status"] == "stopped"
+    assert "growth not settled" in entry["stop_reason"]
+    assert entry["steps"] < entry["steps_planned"] == 40
+    assert entry["capped_times_s"] == [entry["time_reached_s"]]
+    assert len(entry["cpu_after_step_s"]) == entry["steps"]
+    assert (docs / "figures" / "damage_pressurized_crack_stop.png").is_file()
+    assert not (docs / "figures" / "damage_pressurized_crack.png").exists()
+
+
+def test_a_bad_tag_fails_before_any_run(tmp_path, capsys):
+    ps = _script()
+    with pytest.raises(SystemExit):
+        ps.main(["--scene", "pressurized_crack", "--tag", "a/b", "--docs", str(tmp_path)])
+    assert "--tag 'a/b'" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())
