@@ -122,3 +122,17 @@ def test_adaptive_topology_run_never_repeats_a_nucleation_and_matches_the_fixed_
     p_ref = a["settings"]["p_ref"]
     assert abs(ada["critical_pressure_Pa"] - fixed["critical_pressure_Pa"]) <= 1e-2 * p_ref
     assert ada["critical_pressure_Pa"] == pytest.approx(fixed["critical_pressure_Pa"], rel=1e-3)
+
+
+def test_adaptive_run_stops_at_its_first_unsettled_step(tmp_path) -> None:
+    """``topology.on_unsettled = "stop"`` in the adaptive loop: the run ends after the first accepted
+    step whose growth did not settle (rejected attempts do not count: their controller state, the
+    stop request with it, is rolled back), with that step's outputs written."""
+    sets = [*SMALL, "time.adaptive=true", "time.accuracy=1e-2", "topology.max_inner_iterations=1",
+            "topology.on_unsettled=stop", "time.end=40 s", "time.steps=40"]
+    s = run(load_scene(SCENE, sets), tmp_path / "ada").summary
+    assert s["status"] == "stopped"
+    assert "growth not settled" in s["stop_reason"]
+    assert s["topology"]["capped_times_s"] == [s["time_s"]]
+    assert s["time_s"] < 40.0
+    assert s["output_times_s"][-1] == s["time_s"]
