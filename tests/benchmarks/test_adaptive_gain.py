@@ -7,18 +7,6 @@ other (the behaviour before rows carried the time); other rows are kept.
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def _adaptive_gain():
-    spec = importlib.util.spec_from_file_location("adaptive_gain", ROOT / "benchmarks" / "adaptive_gain.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
 
 def _row(setting: str, cpu: float, finished: str | None = None) -> dict:
     r = {"problem": "insitu_uniaxial", "setting": setting, "cpu_s": cpu}
@@ -27,8 +15,8 @@ def _row(setting: str, cpu: float, finished: str | None = None) -> dict:
     return r
 
 
-def test_merge_keeps_the_newer_row_of_each_setting():
-    merge = _adaptive_gain().merge_rows
+def test_merge_keeps_the_newer_row_of_each_setting(script):
+    merge = script("adaptive_gain").merge_rows
     stored = [_row("fixed paper Δt", 1.0), _row("adaptive 1e-2", 2.0)]
     # a fixed run's directory: its new fixed row, and the stale adaptive row it was copied with
     fixed_run = [_row("fixed paper Δt", 10.0, "2026-12-13T23:41:00Z"), _row("adaptive 1e-2", 2.0)]

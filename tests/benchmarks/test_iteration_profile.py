@@ -5,28 +5,11 @@ step), and the rendered line must compare the floor with the budget the target l
 
 from __future__ import annotations
 
-import importlib.util
-import sys
-from pathlib import Path
-
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[2]
 
-
-def _script(name: str):
-    sys.path.insert(0, str(ROOT / "benchmarks"))  # iteration_profile imports step_breakdown
-    try:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    finally:
-        sys.path.remove(str(ROOT / "benchmarks"))
-    return mod
-
-
-def test_floor_reads_the_operators_without_changing_the_run():
-    ip = _script("iteration_profile")
+def test_floor_reads_the_operators_without_changing_the_run(script):
+    ip = script("iteration_profile")
     sim = ip.build(60)
     sim.step(25.0)
     p, u = sim.field("pressure").copy(), sim.field("displacement").copy()

@@ -6,24 +6,13 @@ keeps the entry and its figure beside the untagged ones, and a bad tag is refuse
 
 from __future__ import annotations
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
 
-
-def _script():
-    spec = importlib.util.spec_from_file_location("paper_scenes", ROOT / "benchmarks" / "paper_scenes.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_stop_at_the_first_unsettled_step_under_a_tag(tmp_path):
-    ps = _script()
+def test_stop_at_the_first_unsettled_step_under_a_tag(tmp_path, script):
+    ps = script("paper_scenes")
     docs = tmp_path / "docs"
     sets = ["topology.max_inner_iterations=1", "topology.on_unsettled=stop", "time.end='40 s'",
             "time.steps=40", "schedule.cap='2 MPa'"]
@@ -39,8 +28,8 @@ def test_stop_at_the_first_unsettled_step_under_a_tag(tmp_path):
     assert not (docs / "figures" / "damage_pressurized_crack.png").exists()
 
 
-def test_a_bad_tag_fails_before_any_run(tmp_path, capsys):
-    ps = _script()
+def test_a_bad_tag_fails_before_any_run(tmp_path, capsys, script):
+    ps = script("paper_scenes")
     with pytest.raises(SystemExit):
         ps.main(["--scene", "pressurized_crack", "--tag", "a/b", "--docs", str(tmp_path)])
     assert "--tag 'a/b'" in capsys.readouterr().err

@@ -12,8 +12,6 @@ a few seconds of CPU).
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -26,14 +24,6 @@ from coupler.scene import load_scene
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _profile_scene():
-    spec = importlib.util.spec_from_file_location("profile_scene", ROOT / "benchmarks" / "profile_scene.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["profile_scene"] = mod
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _steps(scene, ctl, n):
     for _ in range(n):
         sim = ctl.simulation
@@ -41,9 +31,9 @@ def _steps(scene, ctl, n):
     return [(len(ctl.events), ctl.refinements, ctl.simulation.domain.n_cells)]
 
 
-def test_saved_run_continues(tmp_path):
+def test_saved_run_continues(tmp_path, script):
     """[TEST_1]"""
-    ps = _profile_scene()
+    ps = script("profile_scene")
     scene = load_scene(ROOT / "scenes" / "pressurized_crack.toml", [])
     ctl = topology.build_controller(scene, build_simulation(scene))
     _steps(scene, ctl, scene.time.steps - 1)  # its first nucleation is in the last step
@@ -70,8 +60,8 @@ def test_saved_run_continues(tmp_path):
     assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
 
 
-def test_profiled_settings_replace_topology_fields_and_refuse_unknown_ones():
-    ps = _profile_scene()
+def test_profiled_settings_replace_topology_fields_and_refuse_unknown_ones(script):
+    ps = script("profile_scene")
     scene = load_scene(ROOT / "scenes" / "pressurized_crack.toml", [])
     settings = topology.settings_from_scene(scene)
     got = ps._profiled_settings(settings, 7, ["ahead=0.5"], ["per_front=false"])
@@ -81,10 +71,10 @@ def test_profiled_settings_replace_topology_fields_and_refuse_unknown_ones():
         ps._profiled_settings(settings, None, [], ["per_fronts=false"])
 
 
-def test_no_profile_times_the_steps_without_the_profiler(capsys):
+def test_no_profile_times_the_steps_without_the_profiler(capsys, script):
     """``--no-profile`` (costs to quote: the profiler's clock reads inflate a step) prints the
     per-step lines and no profile; without it the phases follow."""
-    ps = _profile_scene()
+    ps = script("profile_scene")
     args = ["--scene", "pressurized_crack", "--steps", "2", "--from-step", "1"]
     for extra, profiled in (([], True), (["--no-profile"], False)):
         assert ps.main(args + extra) == 0

@@ -6,7 +6,6 @@ solver). They are measurement tools; what they measure is checked in the docs th
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import pytest
@@ -18,26 +17,19 @@ from coupler.scene import load_scene
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-def test_bad_arguments_fail_before_the_state_is_read(tmp_path, capsys):
+def test_bad_arguments_fail_before_the_state_is_read(tmp_path, capsys, script):
     missing = str(tmp_path / "none.pkl")  # never opened: the error comes first
     with pytest.raises(SystemExit):
-        _script("open_crack_gate").main(["--load-state", missing, "--region", "1", "0", "0", "1"])
+        script("open_crack_gate").main(["--load-state", missing, "--region", "1", "0", "0", "1"])
     assert "need X0 < X1 and Y0 < Y1" in capsys.readouterr().err
     with pytest.raises(SystemExit):
-        _script("block_solver_cost").main(["--load-state", missing, "--repeat", "0"])
+        script("block_solver_cost").main(["--load-state", missing, "--repeat", "0"])
     assert "--repeat 0: must be >= 1" in capsys.readouterr().err
 
 
 @pytest.fixture(scope="module")
-def griffith_state(tmp_path_factory):
-    ps = _script("profile_scene")
+def griffith_state(tmp_path_factory, script):
+    ps = script("profile_scene")
     scene = load_scene(ROOT / "scenes" / "pressurized_crack.toml", [])
     ctl = topology.build_controller(scene, build_simulation(scene))
     for _ in range(scene.time.steps):
@@ -49,16 +41,16 @@ def griffith_state(tmp_path_factory):
     return path
 
 
-def test_gate_report_on_a_saved_state(griffith_state, capsys):
-    assert _script("open_crack_gate").main(["--load-state", str(griffith_state), "--region", "-1", "1", "-1", "1"]) == 0
+def test_gate_report_on_a_saved_state(griffith_state, capsys, script):
+    assert script("open_crack_gate").main(["--load-state", str(griffith_state), "--region", "-1", "1", "-1", "1"]) == 0
     out = capsys.readouterr().out
     assert "intact cells; pore pressure median" in out
     assert "gate max" in out
     assert "D_T F min" in out
 
 
-def test_block_solver_cost_on_a_saved_state(griffith_state, capsys):
-    assert _script("block_solver_cost").main(["--load-state", str(griffith_state), "--repeat", "1"]) == 0
+def test_block_solver_cost_on_a_saved_state(griffith_state, capsys, script):
+    assert script("block_solver_cost").main(["--load-state", str(griffith_state), "--repeat", "1"]) == 0
     out = capsys.readouterr().out
     assert "superlu:" in out
     assert "assembly + factorisation" in out
