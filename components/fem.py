@@ -167,8 +167,8 @@ class CellwiseMatrix:
                  *, max_fraction: float = 0.05) -> sp.csr_matrix:
         """:meth:`matrix` of ``coeff`` from ``old`` = :meth:`matrix` of ``old_coeff``, recomputing
         only the entries the changed cells feed: a copy of the data vector and the weight rows of
-        those entries, instead of the mat-vec over all the weights (several times the matrix's
-        nonzeros); a fresh :meth:`matrix` if more than ``max_fraction`` of the cells changed.
+        those entries, instead of the mat-vec over all the weights (about 2.5 per
+        nonzero for P1 TᵀB); a fresh :meth:`matrix` if more than ``max_fraction`` of the cells changed.
 
         Bit for bit :meth:`matrix` of ``coeff``: an entry's value is its row of the weights times
         ``coeff``, the same sum in the same order as the whole mat-vec. ``old`` is not changed
