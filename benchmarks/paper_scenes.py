@@ -46,12 +46,16 @@ import sys
 import tempfile
 import time
 import traceback
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+#: issue 4's target: each paper scene's N = 200 steps in 10 minutes on 2 cores
+TARGET_S = 600.0
 
 PAPER = {
     "pressurized_crack": {"critical_pressure_MPa": None},
@@ -91,13 +95,15 @@ def damage_figure(domain, damage, name: str, path: Path, note: str = "") -> None
     plt.close(fig)
 
 
-def steady_time(scene_path: Path, *, tol: float = 0.01) -> float | None:
+def steady_time(scene_path: Path, overrides: Sequence[str] = (), *, tol: float = 0.01) -> float | None:
     """Constant well pressure 8 MPa, no damage growth: time after which the nodal pressure stays
-    within ``tol`` (relative to its maximum) of the final field, sampled every 15 min for 48 h."""
+    within ``tol`` (relative to its maximum) of the final field, sampled every 15 min for 48 h.
+    ``overrides`` are the run's (a changed flow boundary or viscosity changes this time)."""
     from coupler.build import build_simulation
     from coupler.scene import load_scene
 
-    scene = load_scene(scene_path, ["schedule.p0='8 MPa'", "schedule.rate='0 MPa/h'", "topology.enabled=false"])
+    scene = load_scene(scene_path, [*overrides, "schedule.p0='8 MPa'", "schedule.rate='0 MPa/h'",
+                                    "topology.enabled=false"])
     sim = build_simulation(scene)
     dt, n = 900.0, 192
     fields = []
@@ -165,6 +171,8 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         counts0 = factorization_counts()
         done = (0.0, 0.0, float(sim.time), ctl.summary(), sim.domain, ctl.damage, counts0, sim)
         cpu_steps: list[float] = []
+        events_steps: list[int] = []  # nucleation events after each step: the work per step
+        solves_steps: list[int] = []  # factorised solves (mechanics and block) after each step
         while k < n and spent() < budget:
             t1 = time.perf_counter()
             _arm_budget(clock, budget - spent())
@@ -180,6 +188,8 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
             step_walls.append(time.perf_counter() - t1)
             k += 1
             cpu_steps.append(time.process_time() - c0)
+            events_steps.append(len(ctl.events))
+            solves_steps.append(factorization_counts()["solves"] - counts0["solves"])
             done = (time.perf_counter() - t0, cpu_steps[-1], float(sim.time), ctl.summary(), sim.domain,
                     ctl.damage, factorization_counts(), sim)
             print(f"  {name} step {k}: events {len(ctl.events)}, refinements {ctl.refinements}, "
@@ -192,6 +202,8 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         status = "completed" if k == n else ("stopped" if "stop_reason" in entry else "budget")
         entry.update(status=status, steps=k, steps_planned=n, time_reached_s=time_done, **summary)
         entry["cpu_after_step_s"] = cpu_steps
+        entry["events_after_step"] = events_steps
+        entry["solves_after_step"] = solves_steps
         # issue 4 item 4: cells added per metre of new band (nucleated area over δ); the whole
         # (time, cells, damaged length) history stays in the entry as mesh_history
         grown = entry["nucleated_area_m2"] / ctl.settings.delta
@@ -217,7 +229,7 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
     if name.startswith("stratified"):
         t1 = time.perf_counter()
         try:
-            entry["steady_state_s"] = steady_time(path)
+            entry["steady_state_s"] = steady_time(path, overrides)
         except Exception as exc:
             entry["steady_state_error"] = f"{type(exc).__name__}: {exc}"
         entry["steady_wall_time_s"] = time.perf_counter() - t1
@@ -246,6 +258,32 @@ def cost_table(results: dict) -> str:
     return "\n".join(rows)
 
 
+def growth_table(results: dict) -> str:
+    """Where the CPU time of the entries with per-step records goes: the capped steps (ended at
+    ``max_inner_iterations`` with |ω*| ≥ A_n left, ``capped_times_s``) against the others."""
+    head = ("| entry | steps done | capped steps | CPU in capped steps | CPU in the others | events in capped "
+            "steps | CPU per event (capped) | solves per event (capped) | CPU time / 600 s |\n"
+            "|---|---|---|---|---|---|---|---|---|")
+    rows = [head]
+    for name, e in results.items():
+        if "events_after_step" not in e or e.get("status") == "failed":
+            continue
+        cpu = np.diff(np.r_[0.0, e["cpu_after_step_s"]])
+        events = np.diff(np.r_[0, e["events_after_step"]])
+        solves = np.diff(np.r_[0, e["solves_after_step"]])
+        dt = e["time_reached_s"] / e["steps"] if e["steps"] else 0.0
+        capped = np.zeros(e["steps"], dtype=bool)
+        for t in e.get("capped_times_s", []):
+            capped[round(t / dt) - 1] = True
+        n_ev = int(events[capped].sum())
+        per_ev = f"{cpu[capped].sum() / n_ev:.2f} s" if n_ev else "—"
+        sol_ev = f"{solves[capped].sum() / n_ev:.1f}" if n_ev else "—"
+        rows.append(f"| {name} | {e['steps']} of {e['steps_planned']} | {int(capped.sum())} "
+                    f"| {cpu[capped].sum():.0f} s | {cpu[~capped].sum():.0f} s | {n_ev} | {per_ev} | {sol_ev} "
+                    f"| {e['cpu_time_s'] / TARGET_S:.2f} |")
+    return "\n".join(rows)
+
+
 def _per_m(entry: dict) -> str:
     v = entry.get("cells_per_m_new_band")
     return "—" if v is None else f"{v:.0f}"
@@ -268,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scene", "--scenes", nargs="*", action="extend", dest="scenes", default=None,
                     help=f"scene name (repeatable); default all of {', '.join(PAPER)}")
-    ap.add_argument("--budget", type=float, default=600.0, help="time budget per scene [s]")
+    ap.add_argument("--budget", type=float, default=TARGET_S, help="time budget per scene [s]")
     ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
                     help="what the budget counts: wall time (the issue's target, on an idle machine) or "
                          "the process's CPU time (all threads; fair on a shared machine, never below wall "
@@ -280,11 +318,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--docs", default=str(ROOT / "docs"))
     ap.add_argument("--results", default=None, help="results JSON (default: DOCS/paper-results.json)")
     ap.add_argument("--table", action="store_true", help="print the cost table from the results and exit")
+    ap.add_argument("--growth", action="store_true",
+                    help="print where the CPU time goes (capped steps against the others) and exit")
     a = ap.parse_args(argv)
     docs = Path(a.docs)
     results_path = Path(a.results) if a.results else docs / "paper-results.json"
-    if a.table:
-        print(cost_table(json.loads(results_path.read_text())))
+    if a.table or a.growth:
+        results = json.loads(results_path.read_text())
+        print(cost_table(results) if a.table else growth_table(results))
         return 0
     names = a.scenes or list(PAPER)
     unknown = [n for n in names if n not in PAPER]

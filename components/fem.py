@@ -312,10 +312,10 @@ UPDATE_MAX_ROWS: int = 2000
 _RANK_TOL: float = 1e-13
 
 
-#: process-wide tally of factorisations, low-rank updates and fallbacks (benchmark diagnostics,
+#: process-wide tally of factorisations, low-rank updates, fallbacks and solves (benchmark diagnostics,
 #: read with :func:`factorization_counts`; components keep their own counters for logic)
 _COUNTS: dict[str, int] = {"factorizations": 0, "updates": 0, "fallbacks": 0,
-                           "refactor_large_change": 0, "refactor_no_split": 0}
+                           "refactor_large_change": 0, "refactor_no_split": 0, "solves": 0}
 
 
 def factorization_counts() -> dict[str, int]:
@@ -738,6 +738,7 @@ class Factorization:
         """Solve ``A x = b``."""
         b = np.asarray(b, dtype=float)
         x = np.asarray(self._solve(b)).reshape(np.shape(b))
+        _COUNTS["solves"] += 1
         if self._updated:  # once per update: later solves reuse the same, verified factor
             x = self._checked(b, x)
             self._updated = False

@@ -24,8 +24,28 @@ def test_stop_at_the_first_unsettled_step_under_a_tag(tmp_path, script):
     assert entry["steps"] < entry["steps_planned"] == 40
     assert entry["capped_times_s"] == [entry["time_reached_s"]]
     assert len(entry["cpu_after_step_s"]) == entry["steps"]
+    # the per-step work records behind growth_table: events and solves after each step
+    assert len(entry["events_after_step"]) == len(entry["solves_after_step"]) == entry["steps"]
+    assert entry["events_after_step"][-1] == entry["events"]
+    assert all(b >= a for a, b in zip(entry["solves_after_step"], entry["solves_after_step"][1:]))
+    row = ps.growth_table({"pressurized_crack:stop": entry}).splitlines()[-1].split("|")
+    # the one capped step (the last) holds the one nucleation the cap of 1 allows
+    last = entry["events_after_step"][-1] - entry["events_after_step"][-2]
+    assert [c.strip() for c in row[3:4] + row[6:7]] == ["1", str(last)]
     assert (docs / "figures" / "damage_pressurized_crack_stop.png").is_file()
     assert not (docs / "figures" / "damage_pressurized_crack.png").exists()
+
+
+@pytest.mark.slow
+def test_the_steady_time_takes_the_runs_overrides(script):
+    """A drained bottom and sides shorten the path to a drained boundary from the 5 m block
+    height to about the fault's 1 m, so the pressure settles far sooner than with the scene's
+    no-flow sides: the overrides must reach the steady-state run (they once did not)."""
+    ps = script("paper_scenes")
+    scene = ps.ROOT / "scenes" / "stratified_case2.toml"
+    drained = [f"boundaries.{side}.flow=drained" for side in ("bottom", "left", "right")]
+    t_scene, t_drained = ps.steady_time(scene), ps.steady_time(scene, drained)
+    assert t_drained < 0.5 * t_scene  # diffusion time ∝ length²: far below, whatever the details
 
 
 def test_a_bad_tag_fails_before_any_run(tmp_path, capsys, script):
