@@ -46,7 +46,7 @@ import sys
 import tempfile
 import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -142,12 +142,15 @@ def _arm_budget(clock: str, seconds: float | None) -> None:
 
 
 def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock: str = "wall",
-              tag: str | None = None) -> dict:
+              tag: str | None = None, progress: Callable[[dict], None] | None = None) -> dict:
     """The runner's loop (build, controller, step, after_step) within a budget.
 
     A step still running when the budget is spent is abandoned: the entry reports the steps
     completed before (their summary, figure and CPU time, ``cpu_time_s``) and the time the
-    abandoned step had run (``stopped_step_s``).
+    abandoned step had run (``stopped_step_s``). After each completed step, ``progress`` gets a
+    provisional entry (``status = "running"``: the controller's summary and the per-step
+    records so far, no figure), so a run killed on the way (out of memory, by hand) keeps what
+    it had reported.
     """
     import topology
     from components.fem import factorization_counts
@@ -192,6 +195,11 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
             solves_steps.append(factorization_counts()["solves"] - counts0["solves"])
             done = (time.perf_counter() - t0, cpu_steps[-1], float(sim.time), ctl.summary(), sim.domain,
                     ctl.damage, factorization_counts(), sim)
+            if progress is not None:
+                progress({**entry, "status": "running", "steps": k, "steps_planned": n,
+                          "time_reached_s": float(sim.time), **ctl.summary(), "cpu_after_step_s": list(cpu_steps),
+                          "events_after_step": list(events_steps), "solves_after_step": list(solves_steps),
+                          "wall_time_s": done[0], "cpu_time_s": done[1]})
             print(f"  {name} step {k}: events {len(ctl.events)}, refinements {ctl.refinements}, "
                   f"cells {sim.domain.n_cells}, wall {time.perf_counter() - t0:.0f} s, "
                   f"CPU {time.process_time() - c0:.0f} s", file=sys.stderr, flush=True)
@@ -245,7 +253,7 @@ def cost_table(results: dict) -> str:
     rows = [head]
     for name in PAPER:
         e = results.get(name)
-        if e is None or e.get("status") == "failed":
+        if e is None or e.get("status") in ("failed", "running"):  # running: a killed run's last report
             continue
         rows.append(
             f"| {name} | {e['steps']} of {e['steps_planned']} | {e['time_reached_s'] / 3600:.2f} h "
@@ -337,9 +345,11 @@ def main(argv: list[str] | None = None) -> int:
         ap.error(f"--tag {a.tag!r}: use letters, digits and _-=. only (it names a file)")
     for name in names:
         print(f"== {name}", flush=True)
-        entry = run_scene(name, docs, a.budget, list(a.overrides), a.clock, a.tag)
+        key = name if a.tag is None else f"{name}:{a.tag}"
+        entry = run_scene(name, docs, a.budget, list(a.overrides), a.clock, a.tag,
+                          progress=lambda e, key=key: _merge_results(results_path, key, e))
         print(json.dumps({k: v for k, v in entry.items() if k != "traceback"}, indent=1), flush=True)
-        _merge_results(results_path, name if a.tag is None else f"{name}:{a.tag}", entry)
+        _merge_results(results_path, key, entry)
     return 0
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 
@@ -27,13 +28,29 @@ def test_stop_at_the_first_unsettled_step_under_a_tag(tmp_path, script):
     # the per-step work records behind growth_table: events and solves after each step
     assert len(entry["events_after_step"]) == len(entry["solves_after_step"]) == entry["steps"]
     assert entry["events_after_step"][-1] == entry["events"]
-    assert all(b >= a for a, b in zip(entry["solves_after_step"], entry["solves_after_step"][1:]))
+    assert np.all(np.diff(entry["solves_after_step"]) >= 0)
     row = ps.growth_table({"pressurized_crack:stop": entry}).splitlines()[-1].split("|")
     # the one capped step (the last) holds the one nucleation the cap of 1 allows
     last = entry["events_after_step"][-1] - entry["events_after_step"][-2]
     assert [c.strip() for c in row[3:4] + row[6:7]] == ["1", str(last)]
     assert (docs / "figures" / "damage_pressurized_crack_stop.png").is_file()
     assert not (docs / "figures" / "damage_pressurized_crack.png").exists()
+
+
+def test_each_completed_step_is_reported_before_the_next(tmp_path, script):
+    """A run killed on the way keeps a provisional entry of the steps it completed."""
+    ps = script("paper_scenes")
+    reports: list[dict] = []
+    sets = ["time.end='3 s'", "time.steps=3"]
+    entry = ps.run_scene("pressurized_crack", tmp_path, 600.0, sets, "cpu", progress=reports.append)
+    assert [r["steps"] for r in reports] == [1, 2, 3]
+    assert entry["steps"] == 3
+    assert all(r["status"] == "running" for r in reports)
+    assert entry["status"] == "completed"
+    assert [len(r["cpu_after_step_s"]) for r in reports] == [1, 2, 3]  # copies, not the growing list
+    assert reports[-1]["cpu_after_step_s"] == entry["cpu_after_step_s"]
+    assert "critical_pressure_Pa" in reports[-1]  # the controller's summary, as in the final entry
+    assert ps.cost_table({"pressurized_crack": reports[-1]}).count("\n") == 1  # header only: not a row
 
 
 @pytest.mark.slow
