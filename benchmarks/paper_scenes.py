@@ -4,6 +4,7 @@ Usage::
 
     python benchmarks/paper_scenes.py [--scene NAME ...] [--budget 600] [--docs docs]
     python benchmarks/paper_scenes.py --table          # the cost table of docs/paper-reproduction.md
+    python benchmarks/paper_scenes.py --growth         # CPU in capped steps against the others
 
 ``--scene`` may be repeated; each scene is independent, so scenes can run in parallel
 processes (the results JSON is merged under a file lock).
@@ -17,7 +18,9 @@ abandoned, and the steps completed before are reported), then writes
 * ``<docs>/paper-results.json``: critical pressure, nucleation time, damaged area, events,
   refinements, cells, steps done, wall and CPU time, the slowest step, the mechanics
   factorisations and low-rank updates, the sparse backend, and the status per scene (merged
-  with earlier entries; ``status = "budget"`` means the budget ran out before step N,
+  with earlier entries; per step: CPU time, events and factorised solves after it;
+  ``status = "budget"`` means the budget ran out before step N, ``"running"`` a provisional
+  entry merged after each completed step (what a killed run leaves),
   ``"stopped"`` that the scene asked to stop at its first unsettled step,
   ``--set topology.on_unsettled=stop``; with ``--tag TAG`` the entry is ``NAME:TAG``);
 * ``<docs>/figures/damage_<scene>.png``: the last damage, zoomed on the damaged region
