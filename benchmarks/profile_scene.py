@@ -26,7 +26,8 @@ profiled. Factorisations are not picklable: the file holds their matrices, and l
 factorises them afresh (a fresh factor where the saved run had an updated one, equal to
 rounding), so a continued run is a cost proxy, not a bit-for-bit continuation.
 ``--update-rows N`` refactorises factor changes of more than N rows instead of updating them
-(``components.fem.UPDATE_MAX_ROWS``, for the whole run).
+(``components.fem.UPDATE_MAX_ROWS``, for the whole run); ``--block-update-rows N`` does the same
+for the monolithic block's factor (``coupler.monolithic.BLOCK_UPDATE_ROWS``).
 ``--max-nucleations`` lowers the cap of nucleations per step (``topology.max_inner_iterations``)
 for the profiled steps: a late step of the §6.1 scenes takes 100 nucleations and minutes, and its
 first few nucleations are the same path at the same mesh size.
@@ -365,6 +366,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a TopologySettings field for the profiled steps (e.g. per_front=false), repeatable")
     ap.add_argument("--update-rows", type=int, default=None, metavar="N",
                     help="factor changes touching more rows are refactorised (components.fem.UPDATE_MAX_ROWS)")
+    ap.add_argument("--block-update-rows", type=int, default=None, metavar="N",
+                    help="the same for the monolithic block's factor (coupler.monolithic.BLOCK_UPDATE_ROWS)")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="scene override (as tdfrac run --set), for a run from the start")
     ap.add_argument("--compare-traces", type=Path, nargs=2, default=None, metavar=("A", "B"),
@@ -397,6 +400,12 @@ def main(argv: list[str] | None = None) -> int:
         import components.fem
 
         components.fem.UPDATE_MAX_ROWS = a.update_rows  # the whole run (set before any factor exists)
+    if a.block_update_rows is not None:
+        if a.block_update_rows < 0:
+            ap.error(f"--block-update-rows {a.block_update_rows!r}: need >= 0")
+        import coupler.monolithic
+
+        coupler.monolithic.BLOCK_UPDATE_ROWS = a.block_update_rows  # read at each block refresh
     if a.load_state is not None:
         scene, ctl = load_state(a.load_state)
     else:

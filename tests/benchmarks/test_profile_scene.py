@@ -81,3 +81,21 @@ def test_no_profile_times_the_steps_without_the_profiler(capsys, script):
         out = capsys.readouterr().out
         assert "step 2: wall" in out
         assert ("profiled CPU time" in out) is profiled
+
+
+@pytest.mark.parametrize("flag", ["--update-rows", "--block-update-rows"])
+def test_negative_update_limits_fail_before_any_run(capsys, script, flag):
+    ps = script("profile_scene")
+    with pytest.raises(SystemExit):
+        ps.main(["--scene", "pressurized_crack", "--steps", "1", "--from-step", "0", flag, "-1"])
+    assert f"{flag} -1: need >= 0" in capsys.readouterr().err
+
+
+def test_the_block_update_limit_reaches_the_monolithic_coupler(capsys, script, monkeypatch):
+    import coupler.monolithic
+
+    monkeypatch.setattr(coupler.monolithic, "BLOCK_UPDATE_ROWS", coupler.monolithic.BLOCK_UPDATE_ROWS)
+    ps = script("profile_scene")
+    assert ps.main(["--scene", "pressurized_crack", "--steps", "1", "--from-step", "0", "--no-profile",
+                    "--block-update-rows", "7"]) == 0
+    assert coupler.monolithic.BLOCK_UPDATE_ROWS == 7
