@@ -10,7 +10,8 @@ events, the resident size (``VmRSS``) and its peak (``VmHWM``) of this process (
 ``/proc/self/status``). At the end it collects garbage and calls glibc's ``malloc_trim(0)``,
 which returns the heap's free pages to the system: the resident size after it
 (``rss_after_trim_mib``) is about the live memory, the rest of ``VmRSS`` freed chunks that glibc
-keeps. The entry (``SCENE``) is merged into ``--out``; the machine is named in it.
+keeps. The entry (``SCENE``) is merged into ``--out`` after every step (``"complete": false``
+until the last, so a run killed for memory keeps its rows); the machine is named in it.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import json
 import platform
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -58,14 +60,20 @@ def _rss_after_trim() -> float | None:
     return _status_mib("VmRSS")
 
 
-def run(scene_name: str, steps: int) -> dict:
-    import topology
-    from coupler.build import build_simulation
+def _scene(scene_name: str):
     from coupler.scene import load_scene
 
-    scene = load_scene(ROOT / "scenes" / f"{scene_name}.toml", [])
-    if not 1 <= steps <= scene.time.steps:
-        raise ValueError(f"--steps {steps}: allowed 1..{scene.time.steps} (the scene's time.steps)")
+    return load_scene(ROOT / "scenes" / f"{scene_name}.toml", [])
+
+
+def run(scene_name: str, steps: int, progress: Callable[[dict], None] | None = None) -> dict:
+    """``steps`` steps of the scene; ``progress`` gets the entry so far after each step."""
+    import topology
+    from coupler.build import build_simulation
+
+    scene = _scene(scene_name)
+    machine = f"{_cpu_model()}, {platform.python_implementation()} {platform.python_version()}"
+    entry = {"scene": f"scenes/{scene_name}.toml", "steps": steps, "machine": machine, "complete": False}
     sim = build_simulation(scene)
     ctl = topology.build_controller(scene, sim)
     sim = ctl.simulation
@@ -78,11 +86,11 @@ def run(scene_name: str, steps: int) -> dict:
         rows.append({"step": k, "cells": sim.domain.n_cells, "events": len(ctl.events),
                      "rss_mib": _status_mib("VmRSS"), "peak_rss_mib": _status_mib("VmHWM"),
                      "cpu_s": time.process_time() - c0})
+        if progress is not None:
+            progress({**entry, "rows": list(rows)})
         print(f"  step {k}: cells {rows[-1]['cells']}, RSS {rows[-1]['rss_mib']:.0f} MiB, "
               f"peak {rows[-1]['peak_rss_mib']:.0f} MiB, CPU {rows[-1]['cpu_s']:.0f} s", file=sys.stderr, flush=True)
-    machine = f"{_cpu_model()}, {platform.python_implementation()} {platform.python_version()}"
-    return {"scene": f"scenes/{scene_name}.toml", "steps": steps, "rss_after_trim_mib": _rss_after_trim(),
-            "machine": machine, "rows": rows}
+    return {**entry, "complete": True, "rss_after_trim_mib": _rss_after_trim(), "rows": rows}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -93,15 +101,20 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if not (ROOT / "scenes" / f"{a.scene}.toml").is_file():
         ap.error(f"--scene {a.scene!r}: no scenes/{a.scene}.toml")
-    try:
-        entry = run(a.scene, a.steps)
-    except ValueError as exc:
-        ap.error(str(exc))
+    planned = _scene(a.scene).time.steps
+    if not 1 <= a.steps <= planned:
+        ap.error(f"--steps {a.steps}: allowed 1..{planned} (the scene's time.steps)")
     out = Path(a.out)
-    results = json.loads(out.read_text()) if out.exists() else {}
-    results[a.scene] = entry
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+
+    def merge(entry: dict) -> None:
+        results = json.loads(out.read_text()) if out.exists() else {}
+        results[a.scene] = entry
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(".tmp")
+        tmp.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+        tmp.replace(out)
+
+    merge(run(a.scene, a.steps, progress=merge))
     return 0
 
 

@@ -23,6 +23,17 @@ def test_resident_size_and_peak_per_step(tmp_path, script):
     # trimming returns free pages only: the live size is positive and at most the peak
     assert 0 < entry["rss_after_trim_mib"] <= rows[-1]["peak_rss_mib"]
     assert "CPython" in entry["machine"]
+    assert entry["complete"] is True
+
+
+def test_each_step_is_merged_before_the_next(script):
+    mg = script("memory_growth")
+    reports: list[dict] = []
+    entry = mg.run("pressurized_crack", 2, progress=reports.append)
+    assert [len(r["rows"]) for r in reports] == [1, 2]  # copies of the rows so far
+    assert not any(r["complete"] for r in reports)
+    assert entry["complete"] is True
+    assert reports[-1]["rows"] == entry["rows"]
 
 
 @pytest.mark.parametrize(("argv", "message"), [
