@@ -19,9 +19,8 @@ from __future__ import annotations
 import argparse
 import ctypes
 import ctypes.util
+import functools
 import gc
-import json
-import platform
 import sys
 import time
 from collections.abc import Callable
@@ -30,6 +29,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from paper_scenes import merge_results  # noqa: E402 - the same locked read-merge-write
+from step_breakdown import machine  # noqa: E402 - the machine line of the other benchmarks
+
 
 def _status_mib(key: str) -> float:
     with open("/proc/self/status") as f:
@@ -37,17 +39,6 @@ def _status_mib(key: str) -> float:
             if line.startswith(key + ":"):
                 return int(line.split()[1]) / 1024
     raise KeyError(key)  # pragma: no cover - Linux has both keys
-
-
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:  # pragma: no cover
-        pass
-    return platform.processor() or "unknown"  # pragma: no cover
 
 
 def _rss_after_trim() -> float | None:
@@ -72,8 +63,7 @@ def run(scene_name: str, steps: int, progress: Callable[[dict], None] | None = N
     from coupler.build import build_simulation
 
     scene = _scene(scene_name)
-    machine = f"{_cpu_model()}, {platform.python_implementation()} {platform.python_version()}"
-    entry = {"scene": f"scenes/{scene_name}.toml", "steps": steps, "machine": machine, "complete": False}
+    entry = {"scene": f"scenes/{scene_name}.toml", "steps": steps, "machine": machine(), "complete": False}
     sim = build_simulation(scene)
     ctl = topology.build_controller(scene, sim)
     sim = ctl.simulation
@@ -104,16 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     planned = _scene(a.scene).time.steps
     if not 1 <= a.steps <= planned:
         ap.error(f"--steps {a.steps}: allowed 1..{planned} (the scene's time.steps)")
-    out = Path(a.out)
-
-    def merge(entry: dict) -> None:
-        results = json.loads(out.read_text()) if out.exists() else {}
-        results[a.scene] = entry
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(".tmp")
-        tmp.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
-        tmp.replace(out)
-
+    merge = functools.partial(merge_results, Path(a.out), a.scene)
     merge(run(a.scene, a.steps, progress=merge))
     return 0
 

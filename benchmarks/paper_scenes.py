@@ -179,6 +179,11 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         cpu_steps: list[float] = []
         events_steps: list[int] = []  # nucleation events after each step: the work per step
         solves_steps: list[int] = []  # factorised solves (mechanics and block) after each step
+
+        def per_step() -> dict:  # the per-step records, copied (the lists keep growing)
+            return {"cpu_after_step_s": list(cpu_steps), "events_after_step": list(events_steps),
+                    "solves_after_step": list(solves_steps)}
+
         while k < n and spent() < budget:
             t1 = time.perf_counter()
             _arm_budget(clock, budget - spent())
@@ -199,10 +204,8 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
             done = (time.perf_counter() - t0, cpu_steps[-1], float(sim.time), ctl.summary(), sim.domain,
                     ctl.damage, factorization_counts(), sim)
             if progress is not None:
-                progress({**entry, "status": "running", "steps": k, "steps_planned": n,
-                          "time_reached_s": float(sim.time), **ctl.summary(), "cpu_after_step_s": list(cpu_steps),
-                          "events_after_step": list(events_steps), "solves_after_step": list(solves_steps),
-                          "wall_time_s": done[0], "cpu_time_s": done[1]})
+                progress({**entry, "status": "running", "steps": k, "steps_planned": n, "time_reached_s": done[2],
+                          **done[3], **per_step(), "wall_time_s": done[0], "cpu_time_s": done[1]})
             print(f"  {name} step {k}: events {len(ctl.events)}, refinements {ctl.refinements}, "
                   f"cells {sim.domain.n_cells}, wall {time.perf_counter() - t0:.0f} s, "
                   f"CPU {time.process_time() - c0:.0f} s", file=sys.stderr, flush=True)
@@ -212,9 +215,7 @@ def run_scene(name: str, docs: Path, budget: float, overrides: list[str], clock:
         wall_done, cpu_done, time_done, summary, domain, damage, counts, sim = done
         status = "completed" if k == n else ("stopped" if "stop_reason" in entry else "budget")
         entry.update(status=status, steps=k, steps_planned=n, time_reached_s=time_done, **summary)
-        entry["cpu_after_step_s"] = cpu_steps
-        entry["events_after_step"] = events_steps
-        entry["solves_after_step"] = solves_steps
+        entry.update(per_step())
         # issue 4 item 4: cells added per metre of new band (nucleated area over δ); the whole
         # (time, cells, damaged length) history stays in the entry as mesh_history
         grown = entry["nucleated_area_m2"] / ctl.settings.delta
@@ -300,7 +301,7 @@ def _per_m(entry: dict) -> str:
     return "—" if v is None else f"{v:.0f}"
 
 
-def _merge_results(results_path: Path, name: str, entry: dict) -> None:
+def merge_results(results_path: Path, name: str, entry: dict) -> None:
     """Read-merge-write under an exclusive lock, so parallel ``--scene`` runs keep each other's entries."""
     results_path.parent.mkdir(parents=True, exist_ok=True)
     key = hashlib.sha1(str(results_path.resolve()).encode()).hexdigest()[:12]
@@ -350,9 +351,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {name}", flush=True)
         key = name if a.tag is None else f"{name}:{a.tag}"
         entry = run_scene(name, docs, a.budget, list(a.overrides), a.clock, a.tag,
-                          progress=lambda e, key=key: _merge_results(results_path, key, e))
+                          progress=lambda e, key=key: merge_results(results_path, key, e))
         print(json.dumps({k: v for k, v in entry.items() if k != "traceback"}, indent=1), flush=True)
-        _merge_results(results_path, key, entry)
+        merge_results(results_path, key, entry)
     return 0
 
 

@@ -22,7 +22,7 @@ def test_resident_size_and_peak_per_step(tmp_path, script):
     assert rows[0]["peak_rss_mib"] <= rows[1]["peak_rss_mib"]
     # trimming returns free pages only: the live size is positive and at most the peak
     assert 0 < entry["rss_after_trim_mib"] <= rows[-1]["peak_rss_mib"]
-    assert "CPython" in entry["machine"]
+    assert "Python 3" in entry["machine"]  # step_breakdown.machine(), as the other benchmarks
     assert entry["complete"] is True
 
 
